@@ -1,0 +1,307 @@
+//! Building a tree: one pass over each leaf brick's voxels per step, parallel over bricks, and
+//! an upward aggregation of the per-leaf moments (no voxel is read twice).
+//!
+//! Per leaf, the time tree is walked in postorder. A step's voxels start per-voxel moments
+//! (mean = value, M2 = 0); an inner span merges its two children's per-voxel moments with Chan's
+//! formulas, which gives every voxel's mean and deviation over the span and so the temporal error
+//! sum. Spatial moments per span are the merge of the per-step brick moments. At most one
+//! per-voxel moment array per level of the time tree is alive, so memory per worker is
+//! O(brick voxels * log T) whatever the number of steps.
+
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use rayon::prelude::*;
+
+use super::{Metric, Octree, SpanStats, TimeTree, Tree};
+use crate::brick::Brick;
+use crate::error::Result;
+use crate::stats::Moments;
+use crate::volume::StepSource;
+
+#[derive(Clone, Copy, Debug)]
+pub struct BuildOptions {
+    pub brick: usize,
+    pub metric: Metric,
+}
+
+impl Default for BuildOptions {
+    fn default() -> Self {
+        BuildOptions { brick: 32, metric: Metric::Range }
+    }
+}
+
+/// Called with (leaves done, leaves in all) as the build progresses, from any worker thread.
+pub type Progress<'a> = &'a (dyn Fn(usize, usize) + Sync);
+
+pub fn build(source: &dyn StepSource, options: BuildOptions, progress: Progress) -> Result<Tree> {
+    let grid = source.grid().clone();
+    let steps = source.steps();
+    let octree = Octree::build(grid.dims, options.brick)?;
+    let value_range = scan_series(source)?;
+    let range = value_range[1] as f64 - value_range[0] as f64;
+    let time = TimeTree::new(steps);
+
+    let done = AtomicUsize::new(0);
+    let total = octree.leaves.len();
+    let leaves: Vec<LeafStats> = octree
+        .leaves
+        .par_iter()
+        .map(|&id| {
+            let node = &octree.nodes[id as usize];
+            let result = LeafPass::new(source, node.lo, node.hi, options.metric, range, &time).run();
+            progress(done.fetch_add(1, Ordering::Relaxed) + 1, total);
+            result
+        })
+        .collect::<Result<_>>()?;
+
+    let spans = time.len();
+    let nodes = octree.nodes.len();
+    let mut moments = vec![Moments::EMPTY; nodes * spans];
+    let mut temporal_sum = vec![0.0f64; nodes * spans];
+    let mut padded_range = vec![[0.0f32; 2]; total * steps];
+    for (leaf, stats) in leaves.into_iter().enumerate() {
+        let id = octree.leaves[leaf] as usize;
+        moments[id * spans..(id + 1) * spans].copy_from_slice(&stats.moments);
+        temporal_sum[id * spans..(id + 1) * spans].copy_from_slice(&stats.temporal_sum);
+        padded_range[leaf * steps..(leaf + 1) * steps].copy_from_slice(&stats.padded_range);
+    }
+    // Children have larger ids than their parent, so a reverse sweep sees children first.
+    for id in (0..nodes).rev() {
+        let node = &octree.nodes[id];
+        for child in node.children() {
+            for s in 0..spans {
+                moments[id * spans + s] = moments[id * spans + s].merge(&moments[child * spans + s]);
+                temporal_sum[id * spans + s] += temporal_sum[child * spans + s];
+            }
+        }
+    }
+
+    let stats = (0..nodes * spans)
+        .map(|i| {
+            let m = &moments[i];
+            let voxels = octree.nodes[i / spans].voxels() as f64;
+            SpanStats {
+                mean: m.mean,
+                spatial_error: options.metric.error(m.std(), m.mean, range),
+                temporal_error: temporal_sum[i] / voxels,
+                min: m.min,
+                max: m.max,
+            }
+        })
+        .collect();
+
+    Ok(Tree {
+        grid,
+        steps,
+        brick: options.brick,
+        metric: options.metric,
+        octree,
+        time,
+        stats,
+        padded_range,
+        value_range,
+    })
+}
+
+/// Min and max over all steps; the first non-finite voxel (in step order) is an error.
+fn scan_series(source: &dyn StepSource) -> Result<[f32; 2]> {
+    let per_step: Vec<Result<[f32; 2]>> = (0..source.steps()).into_par_iter().map(|t| source.scan(t)).collect();
+    let mut range = [f32::INFINITY, f32::NEG_INFINITY];
+    for r in per_step {
+        let [lo, hi] = r?;
+        range = [range[0].min(lo), range[1].max(hi)];
+    }
+    Ok(range)
+}
+
+struct LeafStats {
+    moments: Vec<Moments>,
+    temporal_sum: Vec<f64>,
+    padded_range: Vec<[f32; 2]>,
+}
+
+/// Per-voxel moments over a span: means and M2s, one entry per own voxel.
+struct VoxelMoments {
+    mean: Vec<f64>,
+    m2: Vec<f64>,
+}
+
+struct LeafPass<'a> {
+    source: &'a dyn StepSource,
+    lo: [usize; 3],
+    hi: [usize; 3],
+    metric: Metric,
+    range: f64,
+    time: &'a TimeTree,
+    out: LeafStats,
+    spare: Vec<VoxelMoments>,
+}
+
+impl<'a> LeafPass<'a> {
+    fn new(
+        source: &'a dyn StepSource,
+        lo: [usize; 3],
+        hi: [usize; 3],
+        metric: Metric,
+        range: f64,
+        time: &'a TimeTree,
+    ) -> Self {
+        let out = LeafStats {
+            moments: vec![Moments::EMPTY; time.len()],
+            temporal_sum: vec![0.0; time.len()],
+            padded_range: vec![[0.0; 2]; source.steps()],
+        };
+        LeafPass { source, lo, hi, metric, range, time, out, spare: Vec::new() }
+    }
+
+    fn run(mut self) -> Result<LeafStats> {
+        self.span(0)?;
+        Ok(self.out)
+    }
+
+    fn take_buffer(&mut self, n: usize) -> VoxelMoments {
+        self.spare.pop().unwrap_or_else(|| VoxelMoments { mean: vec![0.0; n], m2: vec![0.0; n] })
+    }
+
+    fn span(&mut self, s: usize) -> Result<VoxelMoments> {
+        let span = self.time.span(s);
+        let Some((left, right)) = self.time.children(s) else {
+            return self.step(s, span.a as usize);
+        };
+        let mut acc = self.span(left)?;
+        let other = self.span(right)?;
+        let (nl, nr) = (self.time.span(left).len() as f64, self.time.span(right).len() as f64);
+        let n = nl + nr;
+        let mut temporal_sum = 0.0;
+        for i in 0..acc.mean.len() {
+            let delta = other.mean[i] - acc.mean[i];
+            acc.mean[i] += delta * (nr / n);
+            acc.m2[i] += other.m2[i] + delta * delta * (nl * nr / n);
+            let std = (acc.m2[i] / n).max(0.0).sqrt();
+            temporal_sum += self.metric.error(std, acc.mean[i], self.range);
+        }
+        self.spare.push(other);
+        self.out.temporal_sum[s] = temporal_sum;
+        self.out.moments[s] = self.out.moments[left].merge(&self.out.moments[right]);
+        Ok(acc)
+    }
+
+    /// Reads one step of the padded brick; starts the per-voxel moments of its own voxels.
+    fn step(&mut self, s: usize, t: usize) -> Result<VoxelMoments> {
+        let brick = Brick::read(self.source, t, self.lo, self.hi)?;
+        let padded = brick.data.iter().fold([f32::INFINITY, f32::NEG_INFINITY], |[lo, hi], &v| [lo.min(v), hi.max(v)]);
+        self.out.padded_range[t] = padded;
+        let own: [usize; 3] = std::array::from_fn(|a| self.hi[a] - self.lo[a]);
+        let n = own.iter().product();
+        let mut moments = self.take_buffer(n);
+        let [px, py, _] = brick.dims;
+        let g = crate::brick::GHOST_LO;
+        let mut o = 0;
+        for k in 0..own[2] {
+            for j in 0..own[1] {
+                let row = ((k + g) * py + j + g) * px + g;
+                for &v in &brick.data[row..row + own[0]] {
+                    moments.mean[o] = v as f64;
+                    o += 1;
+                }
+            }
+        }
+        moments.m2.iter_mut().for_each(|m| *m = 0.0);
+        self.out.moments[s] = Moments::of(moments.mean.iter().map(|&v| v as f32));
+        self.out.temporal_sum[s] = 0.0;
+        Ok(moments)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::volume::{Grid, MemorySeries};
+
+    fn series(dims: [usize; 3], steps: usize, f: impl Fn(usize, usize, usize, usize) -> f32) -> MemorySeries {
+        let mut data = Vec::new();
+        for t in 0..steps {
+            for z in 0..dims[2] {
+                for y in 0..dims[1] {
+                    for x in 0..dims[0] {
+                        data.push(f(t, x, y, z));
+                    }
+                }
+            }
+        }
+        MemorySeries::new(Grid::new(dims, [1.0; 3], [0.0; 3]).unwrap(), steps, data).unwrap()
+    }
+
+    /// Brute force over the raw voxels of a node and span.
+    fn brute(s: &MemorySeries, lo: [usize; 3], hi: [usize; 3], a: usize, b: usize, metric: Metric, range: f64) -> SpanStats {
+        let [nx, ny, _] = s.grid().dims;
+        let mut all = Vec::new();
+        let mut temporal = 0.0;
+        let mut voxels = 0.0;
+        for z in lo[2]..hi[2] {
+            for y in lo[1]..hi[1] {
+                for x in lo[0]..hi[0] {
+                    let series: Vec<f64> = (a..=b).map(|t| s.step(t)[(z * ny + y) * nx + x] as f64).collect();
+                    let m = series.iter().sum::<f64>() / series.len() as f64;
+                    let sd = (series.iter().map(|v| (v - m).powi(2)).sum::<f64>() / series.len() as f64).sqrt();
+                    temporal += metric.error(sd, m, range);
+                    voxels += 1.0;
+                    all.extend(series);
+                }
+            }
+        }
+        let m = all.iter().sum::<f64>() / all.len() as f64;
+        let sd = (all.iter().map(|v| (v - m).powi(2)).sum::<f64>() / all.len() as f64).sqrt();
+        SpanStats {
+            mean: m,
+            spatial_error: metric.error(sd, m, range),
+            temporal_error: temporal / voxels,
+            min: all.iter().cloned().fold(f64::INFINITY, f64::min),
+            max: all.iter().cloned().fold(f64::NEG_INFINITY, f64::max),
+        }
+    }
+
+    #[test]
+    fn statistics_equal_brute_force_for_both_metrics() {
+        let s = series([19, 11, 10], 5, |t, x, y, z| {
+            1.0 + ((x * 7 + y * 13 + z * 3 + t * 5) % 17) as f32 * 0.1 + if x > 9 { t as f32 * 0.01 } else { 0.0 }
+        });
+        for metric in [Metric::Range, Metric::Cov] {
+            let tree = build(&s, BuildOptions { brick: 8, metric }, &|_, _| {}).unwrap();
+            let range = (tree.value_range[1] - tree.value_range[0]) as f64;
+            for (id, node) in tree.octree.nodes.iter().enumerate() {
+                for (si, span) in tree.time.spans().iter().enumerate() {
+                    let want = brute(&s, node.lo, node.hi, span.a as usize, span.b as usize, metric, range);
+                    let got = tree.stat(id, si);
+                    let close = |x: f64, y: f64| (x - y).abs() <= 1e-9 * y.abs().max(1e-300) + 1e-12;
+                    assert!(close(got.mean, want.mean), "{metric:?} node {id} span {span:?}");
+                    assert!(close(got.spatial_error, want.spatial_error));
+                    assert!(close(got.temporal_error, want.temporal_error));
+                    assert_eq!((got.min, got.max), (want.min, want.max));
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn constant_and_static_regions_have_zero_error() {
+        let s = series([20, 9, 9], 4, |t, x, _, _| if x < 8 { 2.5 } else { 1.0 + t as f32 * 0.5 });
+        let tree = build(&s, BuildOptions { brick: 8, metric: Metric::Cov }, &|_, _| {}).unwrap();
+        let first_leaf = tree.octree.leaves[0] as usize;
+        for si in 0..tree.time.len() {
+            let st = tree.stat(first_leaf, si);
+            assert_eq!((st.spatial_error, st.temporal_error, st.mean), (0.0, 0.0, 2.5));
+        }
+    }
+
+    #[test]
+    fn non_finite_input_names_step_and_voxel() {
+        let s = series([5, 4, 3], 3, |t, x, y, z| if (t, x, y, z) == (2, 3, 1, 2) { f32::NAN } else { 1.0 });
+        match build(&s, BuildOptions::default(), &|_, _| {}) {
+            Err(crate::Error::NonFinite { at, .. }) => {
+                assert_eq!((at.step, at.z, at.y, at.x), (2, 2, 1, 3));
+            }
+            other => panic!("expected a non-finite error, got {:?}", other.err()),
+        }
+    }
+}

@@ -1,0 +1,63 @@
+//! The time-space partitioning tree: an octree skeleton whose every node holds a binary time
+//! tree of statistics (Shen, Chiang and Ma 1999, section 3.1), the build, the error metrics and
+//! the traversal that picks the items to render.
+
+pub mod build;
+pub mod metric;
+pub mod octree;
+pub mod timetree;
+pub mod traverse;
+
+pub use metric::Metric;
+pub use octree::{Node, Octree};
+pub use timetree::{Span, TimeTree};
+pub use traverse::{Item, Kind, ViewOrder};
+
+use crate::volume::Grid;
+
+/// Statistics of one (node, span) pair over the node's own voxels and the span's steps.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SpanStats {
+    pub mean: f64,
+    pub spatial_error: f64,
+    pub temporal_error: f64,
+    pub min: f64,
+    pub max: f64,
+}
+
+/// A built tree: skeleton, time tree and statistics. Voxels are not part of it; they come from
+/// a brick source (memory or a store).
+pub struct Tree {
+    pub grid: Grid,
+    pub steps: usize,
+    pub brick: usize,
+    pub metric: Metric,
+    pub octree: Octree,
+    pub time: TimeTree,
+    /// `stats[node * time.len() + span]`.
+    pub stats: Vec<SpanStats>,
+    /// Value range over the voxels a leaf's samples can read at one step (own voxels and ghosts),
+    /// `padded_range[leaf * steps + step]`; the transfer-function skip test reads it.
+    pub padded_range: Vec<[f32; 2]>,
+    /// Minimum and maximum of the whole series.
+    pub value_range: [f32; 2],
+}
+
+impl Tree {
+    #[inline]
+    pub fn stat(&self, node: usize, span: usize) -> &SpanStats {
+        &self.stats[node * self.time.len() + span]
+    }
+
+    /// Bytes of the tree itself (skeleton, statistics, per-brick ranges), not counting voxels.
+    pub fn bytes(&self) -> usize {
+        self.octree.nodes.len() * std::mem::size_of::<Node>()
+            + self.stats.len() * std::mem::size_of::<SpanStats>()
+            + self.padded_range.len() * std::mem::size_of::<[f32; 2]>()
+            + self.time.len() * std::mem::size_of::<Span>()
+    }
+
+    pub fn padded_range(&self, leaf: usize, step: usize) -> [f32; 2] {
+        self.padded_range[leaf * self.steps + step]
+    }
+}

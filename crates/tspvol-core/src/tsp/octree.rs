@@ -1,0 +1,182 @@
+//! The octree skeleton, built branch-on-need (Wilhelms and Van Gelder): a node whose largest
+//! extent is E lives in a virtual cube of side V = B * 2^k, the smallest such cube with V >= E,
+//! and splits each axis whose extent exceeds V / 2 at `lo + V / 2`. Axes that already fit in half
+//! the cube are not split, so a node has 2, 4 or 8 children and no empty ones; leaves have at
+//! most B voxels per axis. The split points are powers of two times B from the origin, so bricks
+//! are aligned to a regular lattice of B^3 cells and only the last brick along an axis is short.
+//!
+//! Node ids are assigned breadth first (the root is 0, a node's children are contiguous and
+//! later than it), children in x-fastest order of their octant.
+
+use crate::error::{Error, Result};
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct Node {
+    /// Own voxels `[lo, hi)` per axis (x, y, z).
+    pub lo: [usize; 3],
+    pub hi: [usize; 3],
+    pub parent: i32,
+    pub first_child: u32,
+    pub child_count: u8,
+    /// Split coordinate per axis, if the node is split along it.
+    pub split: [Option<usize>; 3],
+    /// Index among the leaves (0..leaves), or -1 for an inner node.
+    pub leaf: i32,
+    pub depth: u8,
+}
+
+impl Node {
+    pub fn is_leaf(&self) -> bool {
+        self.child_count == 0
+    }
+
+    pub fn voxels(&self) -> usize {
+        (0..3).map(|a| self.hi[a] - self.lo[a]).product()
+    }
+
+    pub fn children(&self) -> std::ops::Range<usize> {
+        self.first_child as usize..self.first_child as usize + self.child_count as usize
+    }
+}
+
+pub struct Octree {
+    pub nodes: Vec<Node>,
+    /// Node id of each leaf, in ascending node id.
+    pub leaves: Vec<u32>,
+}
+
+pub fn check_brick(brick: usize) -> Result<()> {
+    if !(8..=128).contains(&brick) || !brick.is_power_of_two() {
+        return Err(Error::parameter("brick", format!("must be a power of two from 8 to 128, got {brick}")));
+    }
+    Ok(())
+}
+
+impl Octree {
+    pub fn build(dims: [usize; 3], brick: usize) -> Result<Octree> {
+        check_brick(brick)?;
+        let mut nodes = vec![Node {
+            lo: [0; 3],
+            hi: dims,
+            parent: -1,
+            first_child: 0,
+            child_count: 0,
+            split: [None; 3],
+            leaf: -1,
+            depth: 0,
+        }];
+        let mut leaves = Vec::new();
+        let mut next = 0;
+        while next < nodes.len() {
+            let id = next;
+            next += 1;
+            let (lo, hi) = (nodes[id].lo, nodes[id].hi);
+            let extent: [usize; 3] = std::array::from_fn(|a| hi[a] - lo[a]);
+            let largest = *extent.iter().max().expect("three axes");
+            if largest <= brick {
+                nodes[id].leaf = leaves.len() as i32;
+                leaves.push(id as u32);
+                continue;
+            }
+            let mut side = brick;
+            while side < largest {
+                side *= 2;
+            }
+            let half = side / 2;
+            let split: [Option<usize>; 3] =
+                std::array::from_fn(|a| (extent[a] > half).then_some(lo[a] + half));
+            nodes[id].split = split;
+            nodes[id].first_child = nodes.len() as u32;
+            for octant in 0..8usize {
+                let high = [octant & 1 != 0, octant & 2 != 0, octant & 4 != 0];
+                if (0..3).any(|a| high[a] && split[a].is_none()) {
+                    continue;
+                }
+                let clo = std::array::from_fn(|a| match (split[a], high[a]) {
+                    (Some(s), true) => s,
+                    _ => lo[a],
+                });
+                let chi = std::array::from_fn(|a| match (split[a], high[a]) {
+                    (Some(s), false) => s,
+                    _ => hi[a],
+                });
+                nodes.push(Node {
+                    lo: clo,
+                    hi: chi,
+                    parent: id as i32,
+                    first_child: 0,
+                    child_count: 0,
+                    split: [None; 3],
+                    leaf: -1,
+                    depth: nodes[id].depth + 1,
+                });
+                nodes[id].child_count += 1;
+            }
+        }
+        Ok(Octree { nodes, leaves })
+    }
+
+    pub fn len(&self) -> usize {
+        self.nodes.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.nodes.is_empty()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn check_partition(dims: [usize; 3], brick: usize) {
+        let tree = Octree::build(dims, brick).unwrap();
+        let mut count = vec![0u8; dims.iter().product()];
+        for &l in &tree.leaves {
+            let n = &tree.nodes[l as usize];
+            assert!((0..3).all(|a| n.hi[a] - n.lo[a] <= brick && n.hi[a] > n.lo[a]));
+            for z in n.lo[2]..n.hi[2] {
+                for y in n.lo[1]..n.hi[1] {
+                    for x in n.lo[0]..n.hi[0] {
+                        count[(z * dims[1] + y) * dims[0] + x] += 1;
+                    }
+                }
+            }
+        }
+        assert!(count.iter().all(|&c| c == 1), "leaves must partition the grid");
+        for (id, n) in tree.nodes.iter().enumerate() {
+            if !n.is_leaf() {
+                assert!([2, 4, 8].contains(&n.child_count));
+                let child_voxels: usize = n.children().map(|c| tree.nodes[c].voxels()).sum();
+                assert_eq!(child_voxels, n.voxels());
+                for c in n.children() {
+                    assert_eq!(tree.nodes[c].parent, id as i32);
+                    assert!(c > id);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn branch_on_need_partitions_odd_grids() {
+        check_partition([37, 23, 50], 8);
+        check_partition([512, 64, 64], 32);
+        check_partition([67, 209, 49], 32);
+        check_partition([1, 1, 1], 8);
+        check_partition([129, 3, 17], 16);
+    }
+
+    #[test]
+    fn shock_sized_grid_has_sixty_four_leaves() {
+        let tree = Octree::build([512, 64, 64], 32).unwrap();
+        assert_eq!(tree.leaves.len(), 16 * 2 * 2);
+        assert_eq!(tree.nodes[0].child_count, 2);
+    }
+
+    #[test]
+    fn brick_must_be_a_power_of_two_in_range() {
+        for b in [0, 4, 12, 256] {
+            assert!(Octree::build([10, 10, 10], b).is_err());
+        }
+    }
+}

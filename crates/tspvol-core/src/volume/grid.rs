@@ -1,0 +1,63 @@
+//! The geometry of a regular grid: voxel (i, j, k) sits at `origin + (i, j, k) * spacing`, and
+//! the grid's box runs from the first to the last voxel centre, `[0, n - 1]` per axis in voxel
+//! units. Axes are always listed x, y, z here (x fastest in memory).
+
+use crate::error::{Error, Result};
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct Grid {
+    /// Voxels per axis, `[nx, ny, nz]`.
+    pub dims: [usize; 3],
+    /// World size of one voxel step per axis.
+    pub spacing: [f64; 3],
+    /// World position of voxel (0, 0, 0).
+    pub origin: [f64; 3],
+}
+
+impl Grid {
+    pub fn new(dims: [usize; 3], spacing: [f64; 3], origin: [f64; 3]) -> Result<Grid> {
+        if dims.iter().any(|&n| n == 0) {
+            return Err(Error::Shape(format!(
+                "the grid has an empty axis: (nz, ny, nx) = ({}, {}, {})",
+                dims[2], dims[1], dims[0]
+            )));
+        }
+        if dims.iter().any(|&n| n > i32::MAX as usize / 4) {
+            return Err(Error::Shape("the grid is too large along one axis".into()));
+        }
+        if spacing.iter().any(|s| !(s.is_finite() && *s > 0.0)) {
+            return Err(Error::parameter("spacing", format!("must be finite and > 0, got {spacing:?}")));
+        }
+        if origin.iter().any(|o| !o.is_finite()) {
+            return Err(Error::parameter("origin", format!("must be finite, got {origin:?}")));
+        }
+        Ok(Grid { dims, spacing, origin })
+    }
+
+    pub fn voxels(&self) -> usize {
+        self.dims.iter().product()
+    }
+
+    /// World corners of the grid's box (first and last voxel centres).
+    pub fn world_box(&self) -> ([f64; 3], [f64; 3]) {
+        let hi = std::array::from_fn(|a| self.origin[a] + (self.dims[a] - 1) as f64 * self.spacing[a]);
+        (self.origin, hi)
+    }
+
+    pub fn world_from_voxel(&self, p: [f64; 3]) -> [f64; 3] {
+        std::array::from_fn(|a| self.origin[a] + p[a] * self.spacing[a])
+    }
+
+    pub fn center(&self) -> [f64; 3] {
+        let (lo, hi) = self.world_box();
+        std::array::from_fn(|a| 0.5 * (lo[a] + hi[a]))
+    }
+
+    /// Length of the box's diagonal in world units (at least one voxel step, so that a flat grid
+    /// can still be framed).
+    pub fn diagonal(&self) -> f64 {
+        let (lo, hi) = self.world_box();
+        let d = (0..3).map(|a| (hi[a] - lo[a]).powi(2)).sum::<f64>().sqrt();
+        d.max(self.spacing.iter().cloned().fold(0.0, f64::max))
+    }
+}

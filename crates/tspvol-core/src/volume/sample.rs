@@ -1,0 +1,103 @@
+//! Trilinear sampling of a block of voxels addressed by *global* voxel coordinates.
+//!
+//! Both the brick ray caster and the reference renderer sample through `VoxelBlock`: a brick is a
+//! block whose `base` is its first (ghost) voxel, the reference renderer's block is the whole
+//! padded grid. The cell index and the fractions are computed from the global position, so a
+//! sample taken in a brick is bit-identical to the same sample taken in the whole grid.
+
+#[derive(Clone, Copy)]
+pub struct VoxelBlock<'a> {
+    data: &'a [f32],
+    /// Global voxel index of `data[0]`.
+    base: [i32; 3],
+    dims: [usize; 3],
+}
+
+impl<'a> VoxelBlock<'a> {
+    pub fn new(data: &'a [f32], base: [i32; 3], dims: [usize; 3]) -> VoxelBlock<'a> {
+        assert_eq!(data.len(), dims[0] * dims[1] * dims[2]);
+        VoxelBlock { data, base, dims }
+    }
+
+    /// True when every voxel read by `value` and `gradient` around `p` is inside the block.
+    pub fn covers(&self, p: [f32; 3], with_gradient: bool) -> bool {
+        let reach = if with_gradient { 1.0 } else { 0.0 };
+        (0..3).all(|a| {
+            let lo = (p[a] - reach).floor() as i64 - self.base[a] as i64;
+            let hi = (p[a] + reach).floor() as i64 + 1 - self.base[a] as i64;
+            lo >= 0 && hi < self.dims[a] as i64
+        })
+    }
+
+    /// Trilinear interpolation at global voxel position `p`.
+    #[inline(always)]
+    pub fn value(&self, p: [f32; 3]) -> f32 {
+        let fx = p[0].floor();
+        let fy = p[1].floor();
+        let fz = p[2].floor();
+        let (tx, ty, tz) = (p[0] - fx, p[1] - fy, p[2] - fz);
+        let i = (fx as i32 - self.base[0]) as usize;
+        let j = (fy as i32 - self.base[1]) as usize;
+        let k = (fz as i32 - self.base[2]) as usize;
+        let sy = self.dims[0];
+        let sz = self.dims[0] * self.dims[1];
+        let o = i + j * sy + k * sz;
+        debug_assert!(o + 1 + sy + sz < self.data.len(), "sample outside its block at {p:?}");
+        // SAFETY: the ray caster only samples positions inside the block's owned box, and the
+        // block carries one ghost voxel below and two above it (debug-asserted above).
+        let v = |off: usize| unsafe { *self.data.get_unchecked(o + off) };
+        let c00 = lerp(v(0), v(1), tx);
+        let c10 = lerp(v(sy), v(sy + 1), tx);
+        let c01 = lerp(v(sz), v(sz + 1), tx);
+        let c11 = lerp(v(sy + sz), v(sy + sz + 1), tx);
+        lerp(lerp(c00, c10, ty), lerp(c01, c11, ty), tz)
+    }
+
+    /// Central-difference gradient of the interpolated field, one voxel either side, in units of
+    /// value per voxel step.
+    #[inline(always)]
+    pub fn gradient(&self, p: [f32; 3]) -> [f32; 3] {
+        let d = |a: usize| {
+            let mut hi = p;
+            let mut lo = p;
+            hi[a] += 1.0;
+            lo[a] -= 1.0;
+            0.5 * (self.value(hi) - self.value(lo))
+        };
+        [d(0), d(1), d(2)]
+    }
+}
+
+#[inline(always)]
+fn lerp(a: f32, b: f32, t: f32) -> f32 {
+    a + t * (b - a)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A linear field is reproduced exactly by trilinear interpolation, and its gradient is the
+    /// field's slope.
+    #[test]
+    fn linear_field_is_exact() {
+        let dims = [6, 5, 4];
+        let base = [-1, -1, -1];
+        let f = |x: f32, y: f32, z: f32| 0.5 * x - 0.25 * y + 2.0 * z + 1.0;
+        let mut data = Vec::new();
+        for k in 0..dims[2] {
+            for j in 0..dims[1] {
+                for i in 0..dims[0] {
+                    data.push(f((i as i32 + base[0]) as f32, (j as i32 + base[1]) as f32, (k as i32 + base[2]) as f32));
+                }
+            }
+        }
+        let b = VoxelBlock::new(&data, base, dims);
+        for p in [[0.0, 0.0, 0.0], [1.25, 0.5, 0.75], [2.9, 1.1, 0.3]] {
+            assert!(b.covers(p, true));
+            assert!((b.value(p) - f(p[0], p[1], p[2])).abs() < 1e-5);
+            let g = b.gradient(p);
+            assert!((g[0] - 0.5).abs() < 1e-5 && (g[1] + 0.25).abs() < 1e-5 && (g[2] - 2.0).abs() < 1e-5);
+        }
+    }
+}

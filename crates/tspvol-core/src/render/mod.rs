@@ -1,1 +1,14 @@
+//! Rendering: camera and rays, transfer function, the brick ray caster, partial images and their
+//! compositing, the reference renderer and the renderer that ties them to the tree.
 
+pub mod camera;
+pub mod composite;
+pub mod raycast;
+pub mod reference;
+pub mod renderer;
+pub mod transfer;
+
+pub use camera::{Camera, Projection, Ray, View};
+pub use composite::PartialImage;
+pub use renderer::{Frame, FrameStats, RenderSettings, Renderer};
+pub use transfer::{Classifier, Scale, Shading, TransferFunction};

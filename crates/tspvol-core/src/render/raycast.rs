@@ -1,0 +1,191 @@
+//! The ray caster: which global samples of a ray fall in a box, and the front-to-back march
+//! over them.
+//!
+//! Sample k of a ray sits at `origin + dir * (k * dt)`, computed by `position` and nothing else,
+//! in both the brick ray caster and the reference renderer. A box owns the half-open range
+//! `[lo, hi)` per axis (closed at the grid's last voxel), tested on those positions, so every
+//! sample inside the grid belongs to exactly one leaf brick. Each component of the position is
+//! monotone in k, so the samples inside a box form one run of consecutive k.
+
+use super::camera::Ray;
+use super::transfer::{Classifier, Shading};
+use crate::volume::VoxelBlock;
+
+#[inline(always)]
+pub fn position(ray: &Ray, k: i32, dt: f32) -> [f32; 3] {
+    let t = k as f32 * dt;
+    [ray.origin[0] + ray.dir[0] * t, ray.origin[1] + ray.dir[1] * t, ray.origin[2] + ray.dir[2] * t]
+}
+
+/// The region of voxel space a node owns.
+#[derive(Clone, Copy, Debug)]
+pub struct OwnedBox {
+    lo: [f32; 3],
+    hi: [f32; 3],
+    hi_closed: [bool; 3],
+}
+
+impl OwnedBox {
+    /// The box of voxels `[lo, hi)` in a grid of `dims` voxels.
+    pub fn new(lo: [usize; 3], hi: [usize; 3], dims: [usize; 3]) -> OwnedBox {
+        let closed: [bool; 3] = std::array::from_fn(|a| hi[a] == dims[a]);
+        OwnedBox {
+            lo: lo.map(|v| v as f32),
+            hi: std::array::from_fn(|a| if closed[a] { (dims[a] - 1) as f32 } else { hi[a] as f32 }),
+            hi_closed: closed,
+        }
+    }
+
+    pub fn grid(dims: [usize; 3]) -> OwnedBox {
+        OwnedBox::new([0; 3], dims, dims)
+    }
+
+    /// Corners in voxel space, for footprints.
+    pub fn corners(&self) -> ([f64; 3], [f64; 3]) {
+        (self.lo.map(|v| v as f64), self.hi.map(|v| v as f64))
+    }
+
+    #[inline(always)]
+    pub fn contains(&self, p: [f32; 3]) -> bool {
+        (0..3).all(|a| p[a] >= self.lo[a] && if self.hi_closed[a] { p[a] <= self.hi[a] } else { p[a] < self.hi[a] })
+    }
+
+    /// The inclusive run `[k0, k1]` of sample indices (k >= 0) whose positions lie in the box.
+    pub fn samples(&self, ray: &Ray, dt: f32) -> Option<(i32, i32)> {
+        // Slab estimate in f64, then the exact decision on the f32 positions.
+        let mut t0 = 0.0f64;
+        let mut t1 = f64::INFINITY;
+        for a in 0..3 {
+            let (o, d) = (ray.origin[a] as f64, ray.dir[a] as f64);
+            let (lo, hi) = (self.lo[a] as f64, self.hi[a] as f64);
+            if d == 0.0 {
+                if o < lo || o > hi {
+                    return None;
+                }
+                continue;
+            }
+            let (mut ta, mut tb) = ((lo - o) / d, (hi - o) / d);
+            if ta > tb {
+                std::mem::swap(&mut ta, &mut tb);
+            }
+            t0 = t0.max(ta);
+            t1 = t1.min(tb);
+        }
+        let dt64 = dt as f64;
+        let slack = 2.0 + (t1.abs().max(t0.abs()) * 1e-5 / dt64).ceil();
+        if t0 > t1 + slack * dt64 {
+            return None;
+        }
+        let limit = (i32::MAX / 2) as f64;
+        let mut k0 = ((t0 / dt64).floor() - slack).clamp(0.0, limit) as i32;
+        let mut k1 = ((t1 / dt64).ceil() + slack).clamp(0.0, limit) as i32;
+        while k0 <= k1 && !self.contains(position(ray, k0, dt)) {
+            k0 += 1;
+        }
+        if k0 > k1 {
+            return None;
+        }
+        while !self.contains(position(ray, k1, dt)) {
+            k1 -= 1;
+        }
+        // The slab estimate is only an estimate; the run is extended to its true ends.
+        while k0 > 0 && self.contains(position(ray, k0 - 1, dt)) {
+            k0 -= 1;
+        }
+        while k1 < limit as i32 && self.contains(position(ray, k1 + 1, dt)) {
+            k1 += 1;
+        }
+        Some((k0, k1))
+    }
+}
+
+/// What a march needs besides the ray: data, classification, shading and when to stop.
+pub struct March<'a> {
+    pub block: VoxelBlock<'a>,
+    pub classifier: &'a Classifier,
+    pub shading: Option<&'a Shading>,
+    /// 1 / spacing per axis, to turn voxel gradients into world gradients.
+    pub inv_spacing: [f32; 3],
+    pub dt: f32,
+    /// Accumulated opacity at which the ray stops.
+    pub termination: f32,
+}
+
+impl March<'_> {
+    /// Composites samples `k0..=k1` front to back into `acc` (premultiplied RGBA); returns the
+    /// number of samples taken.
+    #[inline]
+    pub fn run(&self, ray: &Ray, k0: i32, k1: i32, acc: &mut [f32; 4]) -> u64 {
+        let mut taken = 0;
+        for k in k0..=k1 {
+            if acc[3] >= self.termination {
+                break;
+            }
+            taken += 1;
+            let p = position(ray, k, self.dt);
+            let v = self.block.value(p);
+            let alpha = self.classifier.alpha(v);
+            if alpha <= 0.0 {
+                continue;
+            }
+            let a = self.classifier.sample_alpha(alpha);
+            let mut c = self.classifier.color(v);
+            if let Some(shading) = self.shading {
+                let g = self.block.gradient(p);
+                let g = [g[0] * self.inv_spacing[0], g[1] * self.inv_spacing[1], g[2] * self.inv_spacing[2]];
+                c = shading.apply(c, g, ray.world_dir);
+            }
+            let w = (1.0 - acc[3]) * a;
+            acc[0] += w * c[0];
+            acc[1] += w * c[1];
+            acc[2] += w * c[2];
+            acc[3] += w;
+        }
+        taken
+    }
+}
+
+/// The colour of `n` samples of one constant value, in closed form: what the march would
+/// accumulate, stopping where the march would.
+pub fn constant_run(color: [f32; 3], a: f32, n: i32, termination: f32) -> [f32; 4] {
+    if n <= 0 || a <= 0.0 {
+        return [0.0; 4];
+    }
+    let a = a as f64;
+    let n = if a >= 1.0 {
+        1
+    } else {
+        // The march stops after the first sample that brings the opacity to the threshold.
+        let stop = ((1.0 - termination as f64).ln() / (1.0 - a).ln()).ceil().max(1.0);
+        (n as f64).min(stop) as i32
+    };
+    let opacity = (1.0 - (1.0 - a).powi(n)) as f32;
+    [color[0] * opacity, color[1] * opacity, color[2] * opacity, opacity]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn adjacent_boxes_split_a_ray_without_gaps_or_overlap() {
+        let dims = [17, 9, 5];
+        let whole = OwnedBox::grid(dims);
+        let halves = [OwnedBox::new([0, 0, 0], [8, 9, 5], dims), OwnedBox::new([8, 0, 0], [17, 9, 5], dims)];
+        let ray = Ray { origin: [-3.0, 4.0, 2.0], dir: [0.9, 0.1, 0.05], world_dir: [1.0, 0.0, 0.0] };
+        for dt in [0.5f32, 0.37, 1.0, 0.01] {
+            let (a0, a1) = whole.samples(&ray, dt).unwrap();
+            let (l0, l1) = halves[0].samples(&ray, dt).unwrap();
+            let (r0, r1) = halves[1].samples(&ray, dt).unwrap();
+            assert_eq!((a0, a1), (l0, r1));
+            assert_eq!(l1 + 1, r0);
+        }
+    }
+
+    #[test]
+    fn rays_that_miss_have_no_samples() {
+        let b = OwnedBox::grid([4, 4, 4]);
+        let ray = Ray { origin: [10.0, 10.0, -5.0], dir: [0.0, 0.0, 1.0], world_dir: [0.0, 0.0, 1.0] };
+        assert_eq!(b.samples(&ray, 0.5), None);
+    }
+}

@@ -1,0 +1,504 @@
+//! The TSP renderer: traversal picks the items, each item is rendered into a partial image over
+//! its screen footprint (or found in the cache), and the partial images are composited front to
+//! back. Bricks and partial images share one byte-budgeted LRU cache.
+
+use std::collections::hash_map::DefaultHasher;
+use std::hash::{Hash, Hasher};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::Instant;
+
+use rayon::prelude::*;
+
+use super::camera::{Camera, Projection, View};
+use super::composite::{composite, straight_alpha, PartialImage};
+use super::raycast::{constant_run, March, OwnedBox};
+use super::reference::render_reference;
+use super::transfer::{Classifier, Shading, TransferFunction};
+use crate::brick::cache::{ByteLru, Weigh};
+use crate::brick::Brick;
+use crate::error::{Error, Result};
+use crate::tsp::traverse::{check_step, check_tolerance};
+use crate::tsp::{Item, Kind, Tree};
+use crate::volume::StepSource;
+
+/// Every setting that changes pixels, validated together in `Renderer::new` and `set_settings`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RenderSettings {
+    pub width: usize,
+    pub height: usize,
+    pub camera: Camera,
+    pub transfer: TransferFunction,
+    /// Sample step in world units.
+    pub step: f64,
+    pub shading: Option<Shading>,
+    /// Accumulated opacity at which a ray stops.
+    pub termination: f64,
+}
+
+pub const DEFAULT_MEMORY_BUDGET: usize = 512 << 20;
+pub const DEFAULT_TERMINATION: f64 = 0.999999;
+
+impl RenderSettings {
+    /// A hash of every field, so that cached images are only reused under equal settings.
+    fn key(&self) -> u64 {
+        let mut h = DefaultHasher::new();
+        (self.width, self.height).hash(&mut h);
+        let c = &self.camera;
+        for v in c.position.iter().chain(&c.look_at).chain(&c.up) {
+            v.to_bits().hash(&mut h);
+        }
+        match c.projection {
+            Projection::Orthographic { height } => (0u8, height.map(f64::to_bits)).hash(&mut h),
+            Projection::Perspective { fov } => (1u8, fov.to_bits()).hash(&mut h),
+        }
+        let t = &self.transfer;
+        for c in t.colors.iter().flatten() {
+            c.to_bits().hash(&mut h);
+        }
+        t.range.map(|r| r.map(f64::to_bits)).hash(&mut h);
+        t.scale.hash(&mut h);
+        for p in t.opacity.iter().flatten() {
+            p.to_bits().hash(&mut h);
+        }
+        self.step.to_bits().hash(&mut h);
+        self.shading.map(|s| [s.ambient, s.diffuse, s.specular, s.shininess].map(f32::to_bits)).hash(&mut h);
+        self.termination.to_bits().hash(&mut h);
+        h.finish()
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+enum CacheKey {
+    Brick { leaf: u32, step: u32 },
+    /// (node, DATA, a) stores b = a: a DATA image depends on step a only.
+    Image { settings: u64, node: u32, kind: Kind, a: u32, b: u32 },
+}
+
+enum Cached {
+    Brick(Brick),
+    Image(PartialImage),
+}
+
+impl Weigh for Cached {
+    fn bytes(&self) -> usize {
+        match self {
+            Cached::Brick(b) => b.bytes(),
+            Cached::Image(i) => i.bytes(),
+        }
+    }
+}
+
+/// Statistics of one frame.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct FrameStats {
+    pub ms: f64,
+    pub traverse_ms: f64,
+    pub render_ms: f64,
+    pub composite_ms: f64,
+    pub items_mean: u64,
+    pub items_data: u64,
+    pub items_skipped: u64,
+    pub images_reused: u64,
+    pub images_rendered: u64,
+    pub bricks_loaded: u64,
+    pub bytes_read: u64,
+    pub cache_hits: u64,
+    pub samples: u64,
+    pub cache_bytes: u64,
+}
+
+pub struct Frame {
+    pub width: usize,
+    pub height: usize,
+    /// `height * width * 4` floats, RGBA, straight alpha.
+    pub image: Vec<f32>,
+    pub stats: FrameStats,
+}
+
+struct Prepared {
+    view: View,
+    classifier: Classifier,
+    key: u64,
+    dt: f32,
+    termination: f32,
+}
+
+pub struct Renderer {
+    tree: Arc<Tree>,
+    source: Arc<dyn StepSource>,
+    settings: RenderSettings,
+    prepared: Prepared,
+    cache: Mutex<ByteLru<CacheKey, Cached>>,
+    pool: Option<rayon::ThreadPool>,
+}
+
+fn prepare(tree: &Tree, s: &RenderSettings) -> Result<Prepared> {
+    if !(s.step.is_finite() && s.step > 0.0) {
+        return Err(Error::parameter("renderer step", format!("must be finite and > 0, got {}", s.step)));
+    }
+    if !(s.termination > 0.0 && s.termination <= 1.0) {
+        return Err(Error::parameter("renderer termination", format!("must be in (0, 1], got {}", s.termination)));
+    }
+    let view = View::new(&s.camera, &tree.grid, s.width, s.height)?;
+    let classifier = s.transfer.classifier(tree.value_range, s.step)?;
+    Ok(Prepared { view, classifier, key: s.key(), dt: s.step as f32, termination: s.termination as f32 })
+}
+
+impl Renderer {
+    /// `threads`: None uses the global rayon pool; Some(n) a pool of n threads (1 = serial).
+    pub fn new(
+        tree: Arc<Tree>,
+        source: Arc<dyn StepSource>,
+        settings: RenderSettings,
+        memory_budget: usize,
+        threads: Option<usize>,
+    ) -> Result<Renderer> {
+        if source.grid().dims != tree.grid.dims || source.steps() != tree.steps {
+            return Err(Error::Shape("the brick source does not match the tree".into()));
+        }
+        let prepared = prepare(&tree, &settings)?;
+        let pool = match threads {
+            None => None,
+            Some(0) => return Err(Error::parameter("renderer threads", "must be at least 1")),
+            Some(n) => Some(
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(n)
+                    .build()
+                    .map_err(|e| Error::parameter("renderer threads", e.to_string()))?,
+            ),
+        };
+        Ok(Renderer { tree, source, settings, prepared, cache: Mutex::new(ByteLru::new(memory_budget)), pool })
+    }
+
+    pub fn tree(&self) -> &Arc<Tree> {
+        &self.tree
+    }
+
+    pub fn settings(&self) -> &RenderSettings {
+        &self.settings
+    }
+
+    /// Replaces the settings. Partial images made under other settings can never be reused, so
+    /// they are dropped; bricks stay.
+    pub fn set_settings(&mut self, settings: RenderSettings) -> Result<()> {
+        let prepared = prepare(&self.tree, &settings)?;
+        let key = prepared.key;
+        self.settings = settings;
+        self.prepared = prepared;
+        self.lock_cache().retain(|k| match k {
+            CacheKey::Image { settings, .. } => *settings == key,
+            CacheKey::Brick { .. } => true,
+        });
+        Ok(())
+    }
+
+    /// (bytes used, budget, entries) of the cache.
+    pub fn cache_usage(&self) -> (usize, usize, usize) {
+        let c = self.lock_cache();
+        (c.used(), c.budget(), c.len())
+    }
+
+    pub fn clear_cache(&self) {
+        self.lock_cache().clear();
+    }
+
+    fn lock_cache(&self) -> std::sync::MutexGuard<'_, ByteLru<CacheKey, Cached>> {
+        // A panic while holding the lock leaves a consistent cache (every operation completes
+        // its accounting before returning), so a poisoned lock is safe to reuse.
+        self.cache.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    fn install<R: Send>(&self, f: impl FnOnce() -> R + Send) -> R {
+        match &self.pool {
+            Some(pool) => pool.install(f),
+            None => f(),
+        }
+    }
+
+    /// The frame at step `t` with the given tolerances.
+    pub fn render(&self, t: i64, spatial_tol: f64, temporal_tol: f64) -> Result<Frame> {
+        let t = check_step(&self.tree, t)?;
+        check_tolerance("spatial_tol", spatial_tol)?;
+        check_tolerance("temporal_tol", temporal_tol)?;
+        self.install(|| self.render_frame(t, spatial_tol, temporal_tol))
+    }
+
+    /// The reference renderer's frame at step `t`.
+    pub fn render_reference(&self, t: i64) -> Result<Frame> {
+        let t = check_step(&self.tree, t)?;
+        self.install(|| {
+            let start = Instant::now();
+            let p = &self.prepared;
+            let r = render_reference(
+                self.source.as_ref(),
+                t,
+                &p.view,
+                &p.classifier,
+                self.settings.shading.as_ref(),
+                p.dt,
+                p.termination,
+            )?;
+            let ms = start.elapsed().as_secs_f64() * 1e3;
+            let stats = FrameStats { ms, render_ms: ms, samples: r.samples, ..Default::default() };
+            Ok(Frame { width: p.view.width, height: p.view.height, image: straight_alpha(&r.pixels), stats })
+        })
+    }
+
+    fn render_frame(&self, t: usize, ts: f64, tt: f64) -> Result<Frame> {
+        let start = Instant::now();
+        let p = &self.prepared;
+        let tree = &self.tree;
+        let items = tree.select(t, ts, tt, p.view.order())?;
+        let traverse_ms = ms_since(start);
+
+        let mut stats = FrameStats { traverse_ms, ..Default::default() };
+        let selected = items.len();
+        let visible: Vec<Item> = items.into_iter().filter(|item| !self.transparent(item)).collect();
+        stats.items_skipped = (selected - visible.len()) as u64;
+        for item in &visible {
+            match item.kind {
+                Kind::Mean => stats.items_mean += 1,
+                Kind::Data => stats.items_data += 1,
+            }
+        }
+
+        let render_start = Instant::now();
+        let keys: Vec<CacheKey> = visible.iter().map(|item| self.image_key(item)).collect();
+        let mut images: Vec<Option<Arc<Cached>>> = {
+            let mut cache = self.lock_cache();
+            keys.iter().map(|k| cache.get(k)).collect()
+        };
+        stats.images_reused = images.iter().filter(|i| i.is_some()).count() as u64;
+        let missing: Vec<usize> = (0..visible.len()).filter(|&i| images[i].is_none()).collect();
+        let counters = Counters::default();
+        let rendered: Vec<Arc<Cached>> = missing
+            .par_iter()
+            .map(|&i| self.render_item(&visible[i], &counters).map(|img| Arc::new(Cached::Image(img))))
+            .collect::<Result<_>>()?;
+        {
+            let mut cache = self.lock_cache();
+            for (&i, image) in missing.iter().zip(rendered) {
+                cache.insert(keys[i], image.clone());
+                images[i] = Some(image);
+            }
+            stats.cache_bytes = cache.used() as u64;
+        }
+        stats.images_rendered = missing.len() as u64;
+        stats.samples = counters.samples.load(Ordering::Relaxed);
+        stats.bricks_loaded = counters.bricks_loaded.load(Ordering::Relaxed);
+        stats.bytes_read = counters.bytes_read.load(Ordering::Relaxed);
+        stats.cache_hits = stats.images_reused + counters.brick_hits.load(Ordering::Relaxed);
+        stats.render_ms = ms_since(render_start);
+
+        let composite_start = Instant::now();
+        let partials: Vec<&PartialImage> = images
+            .iter()
+            .map(|c| match c.as_deref() {
+                Some(Cached::Image(img)) => img,
+                _ => unreachable!("every visible item has an image by now"),
+            })
+            .collect();
+        let mut pixels = vec![[0.0f32; 4]; p.view.width * p.view.height];
+        composite(&mut pixels, p.view.width, &partials);
+        let image = straight_alpha(&pixels);
+        stats.composite_ms = ms_since(composite_start);
+        stats.ms = ms_since(start);
+        Ok(Frame { width: p.view.width, height: p.view.height, image, stats })
+    }
+
+    fn image_key(&self, item: &Item) -> CacheKey {
+        let b = if item.kind == Kind::Data { item.a } else { item.b };
+        CacheKey::Image { settings: self.prepared.key, node: item.node, kind: item.kind, a: item.a, b }
+    }
+
+    /// DESIGN.md's skip test: zero opacity over every value the item's samples can read.
+    fn transparent(&self, item: &Item) -> bool {
+        let tree = &self.tree;
+        let (lo, hi) = match item.kind {
+            Kind::Mean => {
+                let m = tree.stat(item.node as usize, item.span as usize).mean as f32;
+                (m, m)
+            }
+            Kind::Data => {
+                let leaf = tree.octree.nodes[item.node as usize].leaf as usize;
+                let [lo, hi] = tree.padded_range(leaf, item.a as usize);
+                (lo, hi)
+            }
+        };
+        self.prepared.classifier.transparent(lo, hi)
+    }
+
+    fn brick(&self, leaf: usize, step: usize, counters: &Counters) -> Result<Arc<Cached>> {
+        let key = CacheKey::Brick { leaf: leaf as u32, step: step as u32 };
+        if let Some(b) = self.lock_cache().get(&key) {
+            counters.brick_hits.fetch_add(1, Ordering::Relaxed);
+            return Ok(b);
+        }
+        let node = &self.tree.octree.nodes[self.tree.octree.leaves[leaf] as usize];
+        let brick = Brick::read(self.source.as_ref(), step, node.lo, node.hi)?;
+        counters.bricks_loaded.fetch_add(1, Ordering::Relaxed);
+        counters.bytes_read.fetch_add((brick.data.len() * 4) as u64, Ordering::Relaxed);
+        let cached = Arc::new(Cached::Brick(brick));
+        self.lock_cache().insert(key, cached.clone());
+        Ok(cached)
+    }
+
+    fn render_item(&self, item: &Item, counters: &Counters) -> Result<PartialImage> {
+        let p = &self.prepared;
+        let tree = &self.tree;
+        let node = &tree.octree.nodes[item.node as usize];
+        let bounds = OwnedBox::new(node.lo, node.hi, tree.grid.dims);
+        let (lo, hi) = bounds.corners();
+        let [x0, x1, y0, y1] = p.view.footprint(lo, hi);
+        let (width, height) = (x1.saturating_sub(x0), y1.saturating_sub(y0));
+        let mut image = PartialImage { x0, y0, width, height, pixels: vec![[0.0; 4]; width * height] };
+        if width == 0 || height == 0 {
+            return Ok(image);
+        }
+        match item.kind {
+            Kind::Mean => {
+                let mean = tree.stat(item.node as usize, item.span as usize).mean as f32;
+                let a = p.classifier.sample_alpha(p.classifier.alpha(mean));
+                let color = p.classifier.color(mean);
+                image.pixels.par_chunks_mut(width).enumerate().for_each(|(row, out)| {
+                    for (col, px) in out.iter_mut().enumerate() {
+                        let ray = p.view.ray(x0 + col, y0 + row);
+                        if let Some((k0, k1)) = bounds.samples(&ray, p.dt) {
+                            *px = constant_run(color, a, k1 - k0 + 1, p.termination);
+                        }
+                    }
+                });
+            }
+            Kind::Data => {
+                let cached = self.brick(node.leaf as usize, item.a as usize, counters)?;
+                let Cached::Brick(brick) = cached.as_ref() else { unreachable!("brick keys hold bricks") };
+                let march = March {
+                    block: brick.block(),
+                    classifier: &p.classifier,
+                    shading: self.settings.shading.as_ref(),
+                    inv_spacing: tree.grid.spacing.map(|s| (1.0 / s) as f32),
+                    dt: p.dt,
+                    termination: p.termination,
+                };
+                let samples: u64 = image
+                    .pixels
+                    .par_chunks_mut(width)
+                    .enumerate()
+                    .map(|(row, out)| {
+                        let mut samples = 0;
+                        for (col, px) in out.iter_mut().enumerate() {
+                            let ray = p.view.ray(x0 + col, y0 + row);
+                            if let Some((k0, k1)) = bounds.samples(&ray, p.dt) {
+                                samples += march.run(&ray, k0, k1, px);
+                            }
+                        }
+                        samples
+                    })
+                    .sum();
+                counters.samples.fetch_add(samples, Ordering::Relaxed);
+            }
+        }
+        Ok(image)
+    }
+}
+
+#[derive(Default)]
+struct Counters {
+    samples: AtomicU64,
+    bricks_loaded: AtomicU64,
+    bytes_read: AtomicU64,
+    brick_hits: AtomicU64,
+}
+
+fn ms_since(t: Instant) -> f64 {
+    t.elapsed().as_secs_f64() * 1e3
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::render::transfer::Scale;
+    use crate::tsp::build::{build, BuildOptions};
+    use crate::tsp::Metric;
+    use crate::volume::{Grid, MemorySeries};
+
+    fn setup(dims: [usize; 3], steps: usize) -> (Arc<Tree>, Arc<MemorySeries>) {
+        let mut data = Vec::new();
+        for t in 0..steps {
+            for z in 0..dims[2] {
+                for y in 0..dims[1] {
+                    for x in 0..dims[0] {
+                        let (fx, fy, fz) = (x as f32 * 0.3, y as f32 * 0.4, z as f32 * 0.25 + t as f32 * 0.2);
+                        data.push(1.5 + fx.sin() * fy.cos() + 0.5 * fz.sin());
+                    }
+                }
+            }
+        }
+        let grid = Grid::new(dims, [1.0, 1.2, 0.9], [0.5, -1.0, 2.0]).unwrap();
+        let series = Arc::new(MemorySeries::new(grid, steps, data).unwrap());
+        let tree = Arc::new(build(series.as_ref(), BuildOptions { brick: 8, metric: Metric::Range }, &|_, _| {}).unwrap());
+        (tree, series)
+    }
+
+    fn settings(tree: &Tree, fov: Option<f64>, azimuth: f64, shading: bool) -> RenderSettings {
+        RenderSettings {
+            width: 37,
+            height: 29,
+            camera: Camera::orbit(&tree.grid, azimuth, 25.0, 1.1, fov).unwrap(),
+            transfer: TransferFunction {
+                colors: vec![[0.1, 0.2, 0.9], [0.9, 0.8, 0.1], [1.0, 0.2, 0.2]],
+                range: None,
+                scale: Scale::Linear,
+                opacity: vec![[0.8, 0.0], [1.5, 0.05], [2.5, 0.3]],
+            },
+            step: 0.5,
+            shading: shading.then(Shading::default),
+            termination: DEFAULT_TERMINATION,
+        }
+    }
+
+    fn max_diff(a: &[f32], b: &[f32]) -> f32 {
+        a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max)
+    }
+
+    #[test]
+    fn tolerance_zero_equals_the_reference_renderer() {
+        let (tree, series) = setup([21, 17, 13], 3);
+        for fov in [None, Some(40.0)] {
+            for azimuth in [0.0, 100.0, 200.0, 290.0] {
+                for shading in [false, true] {
+                    let r = Renderer::new(tree.clone(), series.clone(), settings(&tree, fov, azimuth, shading), 1 << 28, None)
+                        .unwrap();
+                    let frame = r.render(1, 0.0, 0.0).unwrap();
+                    let reference = r.render_reference(1).unwrap();
+                    assert!(frame.image.iter().any(|&v| v > 0.01), "the frame must not be blank");
+                    let d = max_diff(&frame.image, &reference.image);
+                    assert!(d < 1e-5, "fov {fov:?} azimuth {azimuth} shading {shading}: max diff {d}");
+                    assert_eq!(frame.stats.samples, reference.stats.samples);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn warm_cache_gives_the_same_pixels_as_a_cold_one() {
+        let (tree, series) = setup([20, 12, 10], 5);
+        let warm = Renderer::new(tree.clone(), series.clone(), settings(&tree, None, 30.0, false), 1 << 28, None).unwrap();
+        for t in 0..5 {
+            let a = warm.render(t, 0.01, 0.05).unwrap();
+            let cold = Renderer::new(tree.clone(), series.clone(), settings(&tree, None, 30.0, false), 1 << 28, None).unwrap();
+            let b = cold.render(t, 0.01, 0.05).unwrap();
+            assert_eq!(a.image, b.image);
+        }
+    }
+
+    #[test]
+    fn serial_equals_parallel() {
+        let (tree, series) = setup([20, 12, 10], 2);
+        let s = settings(&tree, Some(30.0), 60.0, true);
+        let serial = Renderer::new(tree.clone(), series.clone(), s.clone(), 1 << 28, Some(1)).unwrap();
+        let parallel = Renderer::new(tree.clone(), series.clone(), s, 1 << 28, Some(3)).unwrap();
+        assert_eq!(serial.render(1, 0.0, 0.0).unwrap().image, parallel.render(1, 0.0, 0.0).unwrap().image);
+    }
+}

@@ -1,1 +1,334 @@
+//! The Python binding of tspvol-core: converts arrays, releases the GIL around long work, maps
+//! errors (in `errors.rs`, nowhere else). The API people call lives in `python/tspvol`.
 
+mod errors;
+
+use std::sync::Arc;
+
+use numpy::{IntoPyArray, PyArrayMethods, PyReadonlyArray2, PyReadonlyArray4, PyUntypedArrayMethods};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+use tspvol_core::render::{Camera, Frame, Projection, RenderSettings, Renderer, Scale, Shading, TransferFunction};
+use tspvol_core::tsp::build::{build, BuildOptions};
+use tspvol_core::tsp::{Metric, Tree, ViewOrder};
+use tspvol_core::volume::{Grid, MemorySeries, StepSource};
+
+use errors::to_py;
+
+/// A built tree and the source of its voxels.
+#[pyclass(frozen, module = "tspvol._core")]
+struct CoreTree {
+    tree: Arc<Tree>,
+    source: Arc<dyn StepSource>,
+}
+
+fn progress_every(total: usize) -> usize {
+    (total / 200).max(1)
+}
+
+#[pymethods]
+impl CoreTree {
+    /// Builds a tree from a C-contiguous float32 array of shape (T, nz, ny, nx).
+    #[staticmethod]
+    #[pyo3(signature = (data, brick, metric, spacing, origin, progress=None))]
+    fn build(
+        py: Python<'_>,
+        data: PyReadonlyArray4<'_, f32>,
+        brick: usize,
+        metric: &str,
+        spacing: [f64; 3],
+        origin: [f64; 3],
+        progress: Option<Py<PyAny>>,
+    ) -> PyResult<CoreTree> {
+        let shape = data.shape().to_vec();
+        let metric = Metric::parse(metric).map_err(to_py)?;
+        let grid = Grid::new([shape[3], shape[2], shape[1]], spacing, origin).map_err(to_py)?;
+        let values = data.as_slice().map_err(|e| pyo3::exceptions::PyValueError::new_err(e.to_string()))?;
+        let (tree, series) = py
+            .detach(|| -> tspvol_core::Result<_> {
+                let series = MemorySeries::new(grid, shape[0], values.to_vec())?;
+                let report = |done: usize, total: usize| {
+                    if let Some(cb) = &progress {
+                        if done % progress_every(total) == 0 || done == total {
+                            Python::attach(|py| {
+                                let _ = cb.call1(py, (done, total));
+                            });
+                        }
+                    }
+                };
+                let tree = build(&series, BuildOptions { brick, metric }, &report)?;
+                Ok((tree, series))
+            })
+            .map_err(to_py)?;
+        Ok(CoreTree { tree: Arc::new(tree), source: Arc::new(series) })
+    }
+
+    /// (T, nz, ny, nx)
+    #[getter]
+    fn shape(&self) -> (usize, usize, usize, usize) {
+        let [nx, ny, nz] = self.tree.grid.dims;
+        (self.tree.steps, nz, ny, nx)
+    }
+
+    #[getter]
+    fn brick(&self) -> usize {
+        self.tree.brick
+    }
+
+    #[getter]
+    fn metric(&self) -> &'static str {
+        self.tree.metric.name()
+    }
+
+    #[getter]
+    fn spacing(&self) -> (f64, f64, f64) {
+        let s = self.tree.grid.spacing;
+        (s[0], s[1], s[2])
+    }
+
+    #[getter]
+    fn origin(&self) -> (f64, f64, f64) {
+        let o = self.tree.grid.origin;
+        (o[0], o[1], o[2])
+    }
+
+    #[getter]
+    fn value_range(&self) -> (f32, f32) {
+        (self.tree.value_range[0], self.tree.value_range[1])
+    }
+
+    /// Bytes of the tree's own tables (not the voxels).
+    #[getter]
+    fn nbytes(&self) -> usize {
+        self.tree.bytes()
+    }
+
+    fn nodes<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let nodes = &self.tree.octree.nodes;
+        let d = PyDict::new(py);
+        let col = |f: &dyn Fn(&tspvol_core::tsp::Node) -> i64| nodes.iter().map(f).collect::<Vec<i64>>();
+        d.set_item("node", (0..nodes.len() as i64).collect::<Vec<_>>().into_pyarray(py))?;
+        d.set_item("parent", col(&|n| n.parent as i64).into_pyarray(py))?;
+        d.set_item("leaf", nodes.iter().map(|n| n.is_leaf()).collect::<Vec<bool>>().into_pyarray(py))?;
+        for (name, axis, hi) in [("x0", 0, false), ("x1", 0, true), ("y0", 1, false), ("y1", 1, true), ("z0", 2, false), ("z1", 2, true)] {
+            d.set_item(name, col(&|n| if hi { n.hi[axis] } else { n.lo[axis] } as i64).into_pyarray(py))?;
+        }
+        Ok(d)
+    }
+
+    fn stats<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let tree = &self.tree;
+        let spans = tree.time.len();
+        let rows = tree.stats.len();
+        let d = PyDict::new(py);
+        d.set_item("node", (0..rows).map(|i| (i / spans) as i64).collect::<Vec<_>>().into_pyarray(py))?;
+        d.set_item("a", (0..rows).map(|i| tree.time.span(i % spans).a as i64).collect::<Vec<_>>().into_pyarray(py))?;
+        d.set_item("b", (0..rows).map(|i| tree.time.span(i % spans).b as i64).collect::<Vec<_>>().into_pyarray(py))?;
+        let col = |f: &dyn Fn(&tspvol_core::tsp::SpanStats) -> f64| tree.stats.iter().map(f).collect::<Vec<f64>>();
+        d.set_item("mean", col(&|s| s.mean).into_pyarray(py))?;
+        d.set_item("spatial_error", col(&|s| s.spatial_error).into_pyarray(py))?;
+        d.set_item("temporal_error", col(&|s| s.temporal_error).into_pyarray(py))?;
+        d.set_item("min", col(&|s| s.min).into_pyarray(py))?;
+        d.set_item("max", col(&|s| s.max).into_pyarray(py))?;
+        Ok(d)
+    }
+
+    /// Selection at step t; `camera` orders children front to back (None: ascending ids).
+    #[pyo3(signature = (t, spatial_tol, temporal_tol, camera=None))]
+    fn select<'py>(
+        &self,
+        py: Python<'py>,
+        t: i64,
+        spatial_tol: f64,
+        temporal_tol: f64,
+        camera: Option<CameraArgs>,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        let tree = &self.tree;
+        let step = tspvol_core::tsp::traverse::check_step(tree, t).map_err(to_py)?;
+        let order = match camera {
+            None => ViewOrder::Ids,
+            Some(c) => tspvol_core::render::View::new(&c.camera()?, &tree.grid, 1, 1).map_err(to_py)?.order(),
+        };
+        let items = tree.select(step, spatial_tol, temporal_tol, order).map_err(to_py)?;
+        let d = PyDict::new(py);
+        d.set_item("node", items.iter().map(|i| i.node as i64).collect::<Vec<_>>().into_pyarray(py))?;
+        d.set_item("a", items.iter().map(|i| i.a as i64).collect::<Vec<_>>().into_pyarray(py))?;
+        d.set_item("b", items.iter().map(|i| i.b as i64).collect::<Vec<_>>().into_pyarray(py))?;
+        d.set_item("kind", items.iter().map(|i| i.kind as i64).collect::<Vec<_>>().into_pyarray(py))?;
+        Ok(d)
+    }
+
+    /// The orbit camera of DESIGN.md as (position, look_at, up).
+    #[pyo3(signature = (azimuth, elevation, zoom, fov=None))]
+    fn orbit(&self, azimuth: f64, elevation: f64, zoom: f64, fov: Option<f64>) -> PyResult<([f64; 3], [f64; 3], [f64; 3], Option<f64>)> {
+        let c = Camera::orbit(&self.tree.grid, azimuth, elevation, zoom, fov).map_err(to_py)?;
+        let height = match c.projection {
+            Projection::Orthographic { height } => height,
+            Projection::Perspective { .. } => None,
+        };
+        Ok((c.position, c.look_at, c.up, height))
+    }
+}
+
+/// Camera as Python passes it: (position, look_at, up, fov, height).
+#[derive(FromPyObject)]
+struct CameraArgs([f64; 3], [f64; 3], [f64; 3], Option<f64>, Option<f64>);
+
+impl CameraArgs {
+    fn camera(&self) -> PyResult<Camera> {
+        let projection = match self.3 {
+            Some(fov) => Projection::Perspective { fov },
+            None => Projection::Orthographic { height: self.4 },
+        };
+        Ok(Camera { position: self.0, look_at: self.1, up: self.2, projection })
+    }
+}
+
+fn scale(name: &str) -> PyResult<Scale> {
+    match name {
+        "linear" => Ok(Scale::Linear),
+        "log" => Ok(Scale::Log),
+        other => Err(to_py(tspvol_core::Error::parameter(
+            "transfer function",
+            format!("unknown scale {other:?}; choose \"linear\" or \"log\""),
+        ))),
+    }
+}
+
+#[pyclass(module = "tspvol._core")]
+struct CoreRenderer {
+    renderer: Renderer,
+}
+
+#[allow(clippy::too_many_arguments)]
+fn settings(
+    width: usize,
+    height: usize,
+    camera: CameraArgs,
+    colors: PyReadonlyArray2<'_, f32>,
+    range: Option<(f64, f64)>,
+    scale_name: &str,
+    opacity: Vec<(f64, f64)>,
+    step: f64,
+    shading: bool,
+    termination: f64,
+) -> PyResult<RenderSettings> {
+    let table = colors.as_array();
+    if table.ncols() != 3 {
+        return Err(to_py(tspvol_core::Error::parameter("transfer function", "the colour table must be (n, 3)")));
+    }
+    let colors = table.rows().into_iter().map(|r| [r[0], r[1], r[2]]).collect();
+    Ok(RenderSettings {
+        width,
+        height,
+        camera: camera.camera()?,
+        transfer: TransferFunction {
+            colors,
+            range: range.map(|(a, b)| [a, b]),
+            scale: scale(scale_name)?,
+            opacity: opacity.into_iter().map(|(v, a)| [v, a]).collect(),
+        },
+        step,
+        shading: shading.then(Shading::default),
+        termination,
+    })
+}
+
+fn frame_to_py<'py>(py: Python<'py>, frame: Frame) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyDict>)> {
+    let image = frame.image.into_pyarray(py).reshape([frame.height, frame.width, 4])?;
+    let s = frame.stats;
+    let d = PyDict::new(py);
+    for (k, v) in [("ms", s.ms), ("traverse_ms", s.traverse_ms), ("render_ms", s.render_ms), ("composite_ms", s.composite_ms)] {
+        d.set_item(k, v)?;
+    }
+    for (k, v) in [
+        ("items_mean", s.items_mean),
+        ("items_data", s.items_data),
+        ("items_skipped", s.items_skipped),
+        ("images_reused", s.images_reused),
+        ("images_rendered", s.images_rendered),
+        ("bricks_loaded", s.bricks_loaded),
+        ("bytes_read", s.bytes_read),
+        ("cache_hits", s.cache_hits),
+        ("samples", s.samples),
+        ("cache_bytes", s.cache_bytes),
+    ] {
+        d.set_item(k, v)?;
+    }
+    Ok((image.into_any(), d))
+}
+
+#[pymethods]
+impl CoreRenderer {
+    #[new]
+    #[allow(clippy::too_many_arguments)]
+    #[pyo3(signature = (tree, width, height, camera, colors, range, scale, opacity, step, shading, termination, memory_budget, threads=None))]
+    fn new(
+        tree: &CoreTree,
+        width: usize,
+        height: usize,
+        camera: CameraArgs,
+        colors: PyReadonlyArray2<'_, f32>,
+        range: Option<(f64, f64)>,
+        scale: &str,
+        opacity: Vec<(f64, f64)>,
+        step: f64,
+        shading: bool,
+        termination: f64,
+        memory_budget: usize,
+        threads: Option<usize>,
+    ) -> PyResult<CoreRenderer> {
+        let s = settings(width, height, camera, colors, range, scale, opacity, step, shading, termination)?;
+        let renderer =
+            Renderer::new(tree.tree.clone(), tree.source.clone(), s, memory_budget, threads).map_err(to_py)?;
+        Ok(CoreRenderer { renderer })
+    }
+
+    /// Replaces every pixel-changing setting at once; images made under other settings are dropped.
+    #[allow(clippy::too_many_arguments)]
+    fn set_settings(
+        &mut self,
+        width: usize,
+        height: usize,
+        camera: CameraArgs,
+        colors: PyReadonlyArray2<'_, f32>,
+        range: Option<(f64, f64)>,
+        scale: &str,
+        opacity: Vec<(f64, f64)>,
+        step: f64,
+        shading: bool,
+        termination: f64,
+    ) -> PyResult<()> {
+        let s = settings(width, height, camera, colors, range, scale, opacity, step, shading, termination)?;
+        self.renderer.set_settings(s).map_err(to_py)
+    }
+
+    fn render<'py>(&self, py: Python<'py>, t: i64, spatial_tol: f64, temporal_tol: f64) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyDict>)> {
+        let frame = py.detach(|| self.renderer.render(t, spatial_tol, temporal_tol)).map_err(to_py)?;
+        frame_to_py(py, frame)
+    }
+
+    fn render_reference<'py>(&self, py: Python<'py>, t: i64) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyDict>)> {
+        let frame = py.detach(|| self.renderer.render_reference(t)).map_err(to_py)?;
+        frame_to_py(py, frame)
+    }
+
+    /// (bytes used, budget, entries)
+    fn cache_usage(&self) -> (usize, usize, usize) {
+        self.renderer.cache_usage()
+    }
+
+    fn clear_cache(&self) {
+        self.renderer.clear_cache()
+    }
+}
+
+#[pymodule]
+fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<CoreTree>()?;
+    m.add_class::<CoreRenderer>()?;
+    m.add("DEFAULT_MEMORY_BUDGET", tspvol_core::render::renderer::DEFAULT_MEMORY_BUDGET)?;
+    m.add("DEFAULT_TERMINATION", tspvol_core::render::renderer::DEFAULT_TERMINATION)?;
+    Ok(())
+}

@@ -116,42 +116,34 @@ impl March<'_> {
     /// number of samples taken.
     #[inline]
     pub fn run(&self, ray: &Ray, k0: i32, k1: i32, acc: &mut [f32; 4]) -> u64 {
-        let mut taken = 0;
-        for k in k0..=k1 {
-            if acc[3] >= self.termination {
-                break;
-            }
-            taken += 1;
-            let p = position(ray, k, self.dt);
-            let v = self.block.value(p);
-            let alpha = self.classifier.alpha(v);
-            if alpha <= 0.0 {
-                continue;
-            }
-            let a = self.classifier.sample_alpha(alpha);
-            let mut c = self.classifier.color(v);
+        // Locals rather than fields: the loop then keeps everything in registers.
+        let (block, classifier, dt, termination) = (self.block, self.classifier, self.dt, self.termination);
+        let mut c = *acc;
+        let mut k = k0;
+        while k <= k1 && c[3] < termination {
+            let p = position(ray, k, dt);
+            k += 1;
+            let Some(mut s) = classifier.classify(block.value(p)) else { continue };
             if let Some(shading) = self.shading {
-                let g = self.block.gradient(p);
+                let g = block.gradient(p);
                 let g = [g[0] * self.inv_spacing[0], g[1] * self.inv_spacing[1], g[2] * self.inv_spacing[2]];
-                c = shading.apply(c, g, ray.world_dir);
+                s = shading.apply(s, g, ray.world_dir);
             }
-            let w = (1.0 - acc[3]) * a;
-            acc[0] += w * c[0];
-            acc[1] += w * c[1];
-            acc[2] += w * c[2];
-            acc[3] += w;
+            let w = 1.0 - c[3];
+            c = std::array::from_fn(|i| c[i] + w * s[i]);
         }
-        taken
+        *acc = c;
+        (k - k0) as u64
     }
 }
 
-/// The colour of `n` samples of one constant value, in closed form: what the march would
-/// accumulate, stopping where the march would.
-pub fn constant_run(color: [f32; 3], a: f32, n: i32, termination: f32) -> [f32; 4] {
+/// What the march accumulates over `n` samples of one constant classified value `sample`
+/// (premultiplied), in closed form, stopping where the march would.
+pub fn constant_run(sample: [f32; 4], n: i32, termination: f32) -> [f32; 4] {
+    let a = sample[3] as f64;
     if n <= 0 || a <= 0.0 {
         return [0.0; 4];
     }
-    let a = a as f64;
     let n = if a >= 1.0 {
         1
     } else {
@@ -159,8 +151,9 @@ pub fn constant_run(color: [f32; 3], a: f32, n: i32, termination: f32) -> [f32; 
         let stop = ((1.0 - termination as f64).ln() / (1.0 - a).ln()).ceil().max(1.0);
         (n as f64).min(stop) as i32
     };
-    let opacity = (1.0 - (1.0 - a).powi(n)) as f32;
-    [color[0] * opacity, color[1] * opacity, color[2] * opacity, opacity]
+    let opacity = 1.0 - (1.0 - a).powi(n);
+    let scale = (opacity / a) as f32;
+    [sample[0] * scale, sample[1] * scale, sample[2] * scale, opacity as f32]
 }
 
 #[cfg(test)]

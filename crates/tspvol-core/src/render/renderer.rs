@@ -359,13 +359,12 @@ impl Renderer {
         match item.kind {
             Kind::Mean => {
                 let mean = tree.stat(item.node as usize, item.span as usize).mean as f32;
-                let a = p.classifier.sample_alpha(p.classifier.alpha(mean));
-                let color = p.classifier.color(mean);
+                let sample = p.classifier.classify(mean).unwrap_or([0.0; 4]);
                 image.pixels.par_chunks_mut(width).enumerate().for_each(|(row, out)| {
                     for (col, px) in out.iter_mut().enumerate() {
                         let ray = p.view.ray(x0 + col, y0 + row);
                         if let Some((k0, k1)) = bounds.samples(&ray, p.dt) {
-                            *px = constant_run(color, a, k1 - k0 + 1, p.termination);
+                            *px = constant_run(sample, k1 - k0 + 1, p.termination);
                         }
                     }
                 });

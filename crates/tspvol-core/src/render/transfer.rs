@@ -79,53 +79,37 @@ impl TransferFunction {
             lo -= 0.5;
             hi += 0.5;
         }
-        Ok(Classifier {
-            xs: self.opacity.iter().map(|p| p[0] as f32).collect(),
-            alphas: self.opacity.iter().map(|p| p[1] as f32).collect(),
+        let xs: Vec<f32> = self.opacity.iter().map(|p| p[0] as f32).collect();
+        let alphas: Vec<f32> = self.opacity.iter().map(|p| p[1] as f32).collect();
+        let mut classifier = Classifier {
+            xs,
+            alphas,
             colors: self.colors.clone(),
             lo: lo as f32,
             inv_width: (1.0 / (hi - lo)) as f32,
             log: self.scale == Scale::Log,
-            correction: OpacityCorrection::new(dt),
-        })
+            table: Vec::new(),
+            kink: Vec::new(),
+            table_lo: 0.0,
+            table_scale: 0.0,
+        };
+        classifier.tabulate(self, data_range, dt);
+        Ok(classifier)
     }
 }
 
-/// 1 - (1 - alpha)^dt, tabulated: a `powf` per sample would cost more than the trilinear
-/// interpolation. The table is exact at alpha = 0 (so zero opacity stays exactly zero) and the
-/// identity when dt = 1.
-#[derive(Clone, Debug)]
-struct OpacityCorrection {
-    table: Vec<f32>,
-    identity: bool,
-}
+/// Cells of the classification table. 1024 entries of 16 bytes stay in L1.
+const TABLE_CELLS: usize = 1024;
 
-const CORRECTION_ENTRIES: usize = 4096;
-
-impl OpacityCorrection {
-    fn new(dt: f64) -> Self {
-        let table = (0..=CORRECTION_ENTRIES)
-            .map(|i| {
-                let a = i as f64 / CORRECTION_ENTRIES as f64;
-                (1.0 - (1.0 - a).powf(dt)) as f32
-            })
-            .collect();
-        OpacityCorrection { table, identity: dt == 1.0 }
-    }
-
-    #[inline(always)]
-    fn apply(&self, alpha: f32) -> f32 {
-        if self.identity {
-            return alpha;
-        }
-        let x = alpha * CORRECTION_ENTRIES as f32;
-        let i = (x as usize).min(CORRECTION_ENTRIES - 1);
-        let t = x - i as f32;
-        let a = self.table[i];
-        a + t * (self.table[i + 1] - a)
-    }
-}
-
+/// The transfer function prepared for one sample step.
+///
+/// Per sample, the premultiplied colour and opacity come from a table over value, linear
+/// within each cell (`classify`). The table spans every value where the colour map or the
+/// opacity changes; beyond it both are constant, so clamping is exact. Zero opacity is kept
+/// exact: a cell without a control point is linear in opacity, so its interpolant is zero only
+/// where the opacity is; a cell holding a control point (a "kink") checks the exact
+/// piecewise-linear opacity first. That makes `transparent`, which the item skip relies on,
+/// agree with what the samples draw.
 #[derive(Clone, Debug)]
 pub struct Classifier {
     xs: Vec<f32>,
@@ -134,32 +118,84 @@ pub struct Classifier {
     lo: f32,
     inv_width: f32,
     log: bool,
-    correction: OpacityCorrection,
+    /// `TABLE_CELLS + 1` edges: premultiplied RGB and per-sample opacity.
+    table: Vec<[f32; 4]>,
+    kink: Vec<bool>,
+    table_lo: f32,
+    table_scale: f32,
 }
 
 impl Classifier {
+    fn tabulate(&mut self, tf: &TransferFunction, data_range: [f32; 2], dt: f64) {
+        let [clo, chi] = tf.range.unwrap_or([data_range[0] as f64, data_range[1] as f64]);
+        let first = self.xs[0] as f64;
+        let last = self.xs[self.xs.len() - 1] as f64;
+        let lo = clo.min(first);
+        let mut hi = chi.max(last);
+        if hi <= lo {
+            hi = lo + 1.0;
+        }
+        let width = (hi - lo) / TABLE_CELLS as f64;
+        let edge = |e: usize| lo + e as f64 * width;
+        self.table = (0..=TABLE_CELLS)
+            .map(|e| {
+                let v = edge(e) as f32;
+                let alpha = self.alpha(v) as f64;
+                let a = (1.0 - (1.0 - alpha).powf(dt)) as f32;
+                let c = self.color(v);
+                [c[0] * a, c[1] * a, c[2] * a, a]
+            })
+            .collect();
+        self.kink = (0..TABLE_CELLS)
+            .map(|i| self.xs.iter().any(|&x| edge(i) <= x as f64 && x as f64 <= edge(i + 1)))
+            .collect();
+        self.table_lo = lo as f32;
+        self.table_scale = (1.0 / width) as f32;
+    }
+
+    /// Premultiplied RGB and the opacity of one sample of value `v`, or None where the
+    /// opacity is zero.
+    #[inline(always)]
+    pub fn classify(&self, v: f32) -> Option<[f32; 4]> {
+        let u = ((v - self.table_lo) * self.table_scale).clamp(0.0, TABLE_CELLS as f32);
+        // SAFETY: u is clamped to [0, TABLE_CELLS] (v is finite: the build refuses NaN and Inf),
+        // so the unchecked conversion cannot overflow.
+        debug_assert!(u.is_finite());
+        let i = (unsafe { u.to_int_unchecked::<u32>() } as usize).min(TABLE_CELLS - 1);
+        let t = u - i as f32;
+        debug_assert!(i + 1 < self.table.len());
+        // SAFETY: i <= TABLE_CELLS - 1 and the table has TABLE_CELLS + 1 entries.
+        let (a, b, kink) = unsafe { (self.table.get_unchecked(i), self.table.get_unchecked(i + 1), *self.kink.get_unchecked(i)) };
+        if kink && self.alpha(v) <= 0.0 {
+            return None;
+        }
+        // Four lanes at once (one SSE lerp).
+        let s: [f32; 4] = std::array::from_fn(|c| a[c] + t * (b[c] - a[c]));
+        (s[3] > 0.0).then_some(s)
+    }
+
     /// Opacity per unit length at value `v`: the piecewise-linear function, clamped.
     #[inline(always)]
     pub fn alpha(&self, v: f32) -> f32 {
-        let xs = &self.xs;
-        let i = xs.partition_point(|&x| x < v);
-        if i == 0 {
+        let xs = &self.xs[..];
+        let last = xs.len() - 1;
+        if v <= xs[0] {
             return self.alphas[0];
         }
-        if i == xs.len() {
-            return self.alphas[i - 1];
+        if v > xs[last] {
+            return self.alphas[last];
+        }
+        // The first point at or above v; a linear scan beats a binary search for the handful of
+        // points a transfer function has.
+        let mut i = 1;
+        while xs[i] < v {
+            i += 1;
         }
         let t = (v - xs[i - 1]) / (xs[i] - xs[i - 1]);
         self.alphas[i - 1] + t * (self.alphas[i] - self.alphas[i - 1])
     }
 
-    /// Opacity of one sample after correction for the step length.
-    #[inline(always)]
-    pub fn sample_alpha(&self, alpha: f32) -> f32 {
-        self.correction.apply(alpha)
-    }
-
-    #[inline(always)]
+    /// Colour map at value `v` (straight colour).
     pub fn color(&self, v: f32) -> [f32; 3] {
         let x = if self.log { if v > 0.0 { v.ln() } else { f32::NEG_INFINITY } } else { v };
         let u = ((x - self.lo) * self.inv_width).clamp(0.0, 1.0);
@@ -197,19 +233,21 @@ impl Default for Shading {
 }
 
 impl Shading {
-    /// Lit colour for a world-space gradient; a zero gradient leaves the colour unlit.
+    /// Lit premultiplied sample for a world-space gradient; a zero gradient leaves it unlit.
     #[inline(always)]
-    pub fn apply(&self, color: [f32; 3], gradient: [f32; 3], world_dir: [f32; 3]) -> [f32; 3] {
+    pub fn apply(&self, sample: [f32; 4], gradient: [f32; 3], world_dir: [f32; 3]) -> [f32; 4] {
         let g2 = gradient[0] * gradient[0] + gradient[1] * gradient[1] + gradient[2] * gradient[2];
         if g2 == 0.0 {
-            return color;
+            return sample;
         }
         let inv = 1.0 / g2.sqrt();
         // With the light at the eye the half vector is the light direction itself.
         let cos = ((gradient[0] * world_dir[0] + gradient[1] * world_dir[1] + gradient[2] * world_dir[2]) * inv).abs();
         let diffuse = self.ambient + self.diffuse * cos;
-        let specular = self.specular * cos.powf(self.shininess);
-        color.map(|c| (c * diffuse + specular).min(1.0))
+        let specular = self.specular * cos.powi(self.shininess as i32) * sample[3];
+        // Premultiplied: a straight colour clamped to 1 is a premultiplied one clamped to alpha.
+        let lit = |c: f32| (c * diffuse + specular).min(sample[3]);
+        [lit(sample[0]), lit(sample[1]), lit(sample[2]), sample[3]]
     }
 }
 
@@ -238,8 +276,16 @@ mod tests {
     fn opacity_correction_matches_the_formula() {
         let c = tf(vec![[0.0, 0.3]]).classifier([0.0, 10.0], 0.5).unwrap();
         let want = 1.0 - (1.0f64 - 0.3).powf(0.5);
-        assert!((c.sample_alpha(0.3) as f64 - want).abs() < 1e-6);
-        assert_eq!(c.sample_alpha(0.0), 0.0);
+        assert!((c.classify(4.3).unwrap()[3] as f64 - want).abs() < 1e-6);
+    }
+
+    #[test]
+    fn the_table_is_transparent_exactly_where_the_opacity_is_zero() {
+        let c = tf(vec![[2.0, 0.0], [2.0001, 0.8], [5.0, 0.0]]).classifier([0.0, 10.0], 0.5).unwrap();
+        for i in 0..20000 {
+            let v = i as f32 * 0.0005;
+            assert_eq!(c.classify(v).is_none(), c.alpha(v) <= 0.0, "value {v}");
+        }
     }
 
     #[test]

@@ -32,13 +32,11 @@ impl<'a> VoxelBlock<'a> {
     /// Trilinear interpolation at global voxel position `p`.
     #[inline(always)]
     pub fn value(&self, p: [f32; 3]) -> f32 {
-        let fx = p[0].floor();
-        let fy = p[1].floor();
-        let fz = p[2].floor();
-        let (tx, ty, tz) = (p[0] - fx, p[1] - fy, p[2] - fz);
-        let i = (fx as i32 - self.base[0]) as usize;
-        let j = (fy as i32 - self.base[1]) as usize;
-        let k = (fz as i32 - self.base[2]) as usize;
+        let (fx, fy, fz) = (floor(p[0]), floor(p[1]), floor(p[2]));
+        let (tx, ty, tz) = (p[0] - fx as f32, p[1] - fy as f32, p[2] - fz as f32);
+        let i = (fx - self.base[0]) as usize;
+        let j = (fy - self.base[1]) as usize;
+        let k = (fz - self.base[2]) as usize;
         let sy = self.dims[0];
         let sz = self.dims[0] * self.dims[1];
         let o = i + j * sy + k * sz;
@@ -54,18 +52,53 @@ impl<'a> VoxelBlock<'a> {
     }
 
     /// Central-difference gradient of the interpolated field, one voxel either side, in units of
-    /// value per voxel step.
+    /// value per voxel step: g_x = (f(p + e_x) - f(p - e_x)) / 2, and so on.
+    ///
+    /// f(p + e_x) and f(p - e_x) share p's cell in y and z, so each axis needs the four
+    /// bilinear interpolations across it at offsets -1..=2 from p's cell, one lerp each way:
+    /// 16 voxels an axis, from one cell index and one set of fractions.
     #[inline(always)]
     pub fn gradient(&self, p: [f32; 3]) -> [f32; 3] {
-        let d = |a: usize| {
-            let mut hi = p;
-            let mut lo = p;
-            hi[a] += 1.0;
-            lo[a] -= 1.0;
-            0.5 * (self.value(hi) - self.value(lo))
-        };
-        [d(0), d(1), d(2)]
+        let (fx, fy, fz) = (floor(p[0]), floor(p[1]), floor(p[2]));
+        let t = [p[0] - fx as f32, p[1] - fy as f32, p[2] - fz as f32];
+        let i = (fx - self.base[0]) as usize;
+        let j = (fy - self.base[1]) as usize;
+        let k = (fz - self.base[2]) as usize;
+        let stride = [1, self.dims[0], self.dims[0] * self.dims[1]];
+        let o = i + j * stride[1] + k * stride[2];
+        debug_assert!(o >= stride[0] + stride[1] + stride[2]);
+        debug_assert!(o + 2 * (stride[0] + stride[1] + stride[2]) < self.data.len());
+        // SAFETY: the block carries one ghost voxel below the owned box and two above it
+        // (debug-asserted above), which is all that offsets -1..=2 reach.
+        let v = |off: usize| unsafe { *self.data.get_unchecked(off) };
+        let mut g = [0.0f32; 3];
+        for axis in 0..3 {
+            let (a, b) = ((axis + 1) % 3, (axis + 2) % 3);
+            let (sa, sb, s) = (stride[a], stride[b], stride[axis]);
+            let (ta, tb) = (t[a], t[b]);
+            let plane = |base: usize| {
+                let c0 = lerp(v(base), v(base + sa), ta);
+                let c1 = lerp(v(base + sb), v(base + sb + sa), ta);
+                lerp(c0, c1, tb)
+            };
+            let below = plane(o - s);
+            let at = plane(o);
+            let above = plane(o + s);
+            let beyond = plane(o + 2 * s);
+            g[axis] = 0.5 * (lerp(above, beyond, t[axis]) - lerp(below, at, t[axis]));
+        }
+        g
     }
+}
+
+/// `x.floor() as i32` without the libm call that `floor` becomes on baseline x86-64, and
+/// without the NaN and range checks of a saturating `as` conversion.
+#[inline(always)]
+fn floor(x: f32) -> i32 {
+    debug_assert!(x.is_finite() && x.abs() < (1 << 30) as f32);
+    // SAFETY: sample positions lie inside a block of at most i32::MAX / 4 voxels per axis.
+    let i: i32 = unsafe { x.to_int_unchecked() };
+    i - ((x < i as f32) as i32)
 }
 
 #[inline(always)]

@@ -22,7 +22,7 @@ SMALL = {
     "delta_wing": (dict(nx=34, ny=104, nz=25, steps=10), (10, 25, 104, 34)),
 }
 # The value ranges the docstrings state ("about"), with a little slack.
-RANGES = {"shock_wave": (0.95, 3.85), "shear_flow": (0.35, 2.2), "delta_wing": (0.8, 2.05)}
+RANGES = {"shock_wave": (0.95, 3.85), "shear_flow": (0.35, 2.2), "delta_wing": (0.8, 1.95)}
 BLOCK = 16
 
 

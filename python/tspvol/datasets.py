@@ -361,13 +361,13 @@ class _FourierModes:
 def shear_flow(n: int = 128, steps: int = 40, seed: int = 0) -> np.ndarray:
     """A turbulent shear layer between a slow and a fast stream.
 
-    Physical analogue: speed magnitude in a temporally developing mixing layer.  The mean
-    profile is a tanh step across y (z index, y index, x index order in the array; streams along
-    x) from about 0.75 below to about 1.45 above the mid-plane, its thickness 0.06 n.  Large
-    eddies (one to six periods per domain) displace the layer by about 0.05 n; smaller eddies
-    (two to 24 periods per domain, energy spectrum ~ k^(-5/3)) modulate the speed by about 20%
-    outside the layer and 30% inside it.  Eddies turn over within about one step and are
-    advected along x by 0.02 n per step.
+    Physical analogue: speed magnitude in a temporally developing mixing layer.  The streams run
+    along x; the mean speed is a tanh step across y, from about 0.75 below the mid-plane to
+    about 1.45 above it, over a thickness of 0.06 n.  Large eddies (one to six periods per
+    domain) displace the layer by about 0.05 n; smaller eddies (two to 24 periods per domain,
+    energy spectrum ~ k^(-5/3)) modulate the speed by about 18% outside the layer and 27% inside
+    it.  Eddies lose their shape within about one step and are advected along x by 0.02 n per
+    step.
 
     Values lie in about [0.4, 2.1].  Arrays are float32 of shape ``(steps, n, n, n)``.
 
@@ -396,7 +396,7 @@ def shear_flow(n: int = 128, steps: int = 40, seed: int = 0) -> np.ndarray:
 
     out = np.empty((steps, n, n, n), dtype=np.float32)
     for t in range(steps):
-        # In place, into the output: this loop dominates the time (two tanh per voxel).
+        # In place, into the output: this loop dominates the generation time.
         speed = out[t]
         np.multiply(flapping.field(t)[:, None, :], shift, out=speed)
         speed += y - centre
@@ -416,7 +416,7 @@ def shear_flow(n: int = 128, steps: int = 40, seed: int = 0) -> np.ndarray:
 
 # ----------------------------------------------------------------------------- delta wing
 # Background in normalised coordinates u, v, w in [0, 1] (x, y, z): gentle gradients, so that
-# the spatial coefficient of variation of a 32^3 brick stays within about 0.003-0.015.
+# the spatial coefficient of variation of a 32^3 brick stays within about 0.002-0.015.
 _BACKGROUND_MEAN = 0.9
 _BACKGROUND_CHORDWISE = 0.10  # rise along y
 _BACKGROUND_SPANWISE = 0.03  # cos(pi u) along x
@@ -476,13 +476,13 @@ def delta_wing(nx: int = 67, ny: int = 209, nz: int = 49, steps: int = 50, seed:
 
     Physical analogue: vorticity magnitude on the body-fitted grid of a delta wing at high
     angle of attack (the wing surface is the z = 0 face, the chord runs along y).  The
-    background varies gently (about 0.85 to 1.05); a vortex tube along y, with a Gaussian core of
+    background varies gently (about 0.86 to 1.06); a vortex tube along y, with a Gaussian core of
     radius 0.05 to 0.08 of min(nx, nz) and a peak of 0.9 to 0.7 above the background, follows a
     path that moves outboard and up along the chord.  The core precesses slowly around that path
     (one turn per 100 steps, radius 0.03 min(nx, nz)) and grows by 0.5% per step; the whole field
     drifts by 0.02% (period 60 steps).
 
-    Values lie in about [0.85, 2.0].  Arrays are float32 of shape ``(steps, nz, ny, nx)``.
+    Values lie in about [0.85, 1.9].  Arrays are float32 of shape ``(steps, nz, ny, nx)``.
 
     Character: highly coherent in space and in time.  Away from the vortex (five bricks in six
     at the default size) a 32^3 brick has a spatial coefficient of variation of about 0.002 to
@@ -497,7 +497,7 @@ def delta_wing(nx: int = 67, ny: int = 209, nz: int = 49, steps: int = 50, seed:
     steps = _check_count("steps", steps)
     seed = _check_seed(seed)
     rng = np.random.default_rng(seed)
-    u, v, w = (np.linspace(0.0, 1.0, n) if n > 1 else np.zeros(1) for n in (nx, ny, nz))
+    u, v, w = (np.linspace(0.0, 1.0, n) for n in (nx, ny, nz))  # [0.0] for a single voxel
     background = _wing_background(rng, u, v, w)
     precession_phase = rng.uniform(0.0, 2.0 * math.pi)
     drift_phase = rng.uniform(0.0, 2.0 * math.pi)

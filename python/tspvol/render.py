@@ -53,11 +53,20 @@ class Frame:
     def to_uint8(self, background=None) -> np.ndarray:
         return np.clip(np.rint(self.rgb(background) * 255.0), 0, 255).astype(np.uint8)
 
+    #: Image formats ``save`` writes, by file extension.
+    FORMATS = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp", ".webp")
+
     def save(self, path, background=None) -> None:
-        """Writes the frame over its background as an 8-bit PNG."""
+        """Writes the frame over its background as 8-bit RGB, in the format of the path's
+        extension (PNG, JPEG, TIFF, BMP or WebP)."""
+        import os
+
         import imageio.v3 as iio
 
-        iio.imwrite(path, self.to_uint8(background), extension=".png")
+        ext = os.path.splitext(os.fspath(path))[1].lower()
+        if ext not in self.FORMATS:
+            raise ParameterError(f"cannot save a frame as {ext or 'a file without extension'!r}; use one of {', '.join(self.FORMATS)}")
+        iio.imwrite(path, self.to_uint8(background), extension=ext)
 
     def _repr_png_(self) -> bytes:
         import imageio.v3 as iio
@@ -73,9 +82,15 @@ class Frame:
         )
 
 
+#: Largest image side the renderer accepts.
+MAX_IMAGE_SIDE = 16384
+
+
 def _size(value: Any, what: str) -> int:
     if isinstance(value, bool) or not isinstance(value, numbers.Integral):
         raise InputTypeError(f"{what} must be an integer number of pixels, got {value!r}")
+    if not 1 <= value <= MAX_IMAGE_SIDE:
+        raise ParameterError(f"image size: {what} must be 1 to {MAX_IMAGE_SIDE} pixels, got {value}")
     return int(value)
 
 
@@ -117,6 +132,8 @@ class Renderer:
         self._termination = _tolerance(termination, "termination")
         self.background = self._check_background(background)
         budget = DEFAULT_MEMORY_BUDGET if memory_budget is None else parse_bytes(memory_budget)
+        if budget > 2**62:
+            raise ParameterError(f"memory_budget of {budget} bytes is beyond any machine")
         if threads is not None and (isinstance(threads, bool) or not isinstance(threads, numbers.Integral) or threads < 1):
             raise ParameterError(f"threads must be a positive integer or None, got {threads!r}")
         self._core = _core.CoreRenderer(tree._core, *self._settings(), budget, None if threads is None else int(threads))
@@ -222,6 +239,11 @@ class Renderer:
     @shading.setter
     def shading(self, on: bool) -> None:
         self._apply(shading=bool(on))
+
+    @property
+    def threads(self) -> int:
+        """Threads a frame is rendered with."""
+        return self._core.threads()
 
     @property
     def cache_usage(self) -> dict[str, int]:

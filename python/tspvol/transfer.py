@@ -51,6 +51,25 @@ def _points(opacity: Any) -> list[tuple[float, float]]:
     return pts
 
 
+def _check_points(points: list[tuple[float, float]]) -> list[tuple[float, float]]:
+    """The checks the core makes, made when the transfer function is written down."""
+    import math
+
+    if not points:
+        raise ParameterError("transfer function: opacity needs at least one (value, alpha) point")
+    for i, (v, a) in enumerate(points):
+        if not math.isfinite(v) or not 0.0 <= a <= 1.0:
+            raise ParameterError(
+                f"transfer function: opacity point {i} = ({v}, {a}): the value must be finite and alpha in [0, 1]"
+            )
+        if i and v < points[i - 1][0]:
+            raise ParameterError(
+                "transfer function: opacity points must be in ascending order of value: "
+                f"point {i} ({v}) comes after {points[i - 1][0]}"
+            )
+    return points
+
+
 @dataclass(frozen=True)
 class TransferFunction:
     """Colour from ``colormap`` over ``range`` (None = the data's range; clamped), mapped
@@ -71,7 +90,7 @@ class TransferFunction:
     def __post_init__(self) -> None:
         object.__setattr__(self, "_table", colormap_table(self.colormap))
         if self.opacity is not None:
-            object.__setattr__(self, "opacity", tuple(_points(self.opacity)))
+            object.__setattr__(self, "opacity", tuple(_check_points(_points(self.opacity))))
         if self.range is not None:
             try:
                 lo, hi = (float(v) for v in self.range)
@@ -82,6 +101,8 @@ class TransferFunction:
             object.__setattr__(self, "range", (lo, hi))
         if self.scale not in ("linear", "log"):
             raise ParameterError(f"unknown scale {self.scale!r}; choose 'linear' or 'log'")
+        if self.scale == "log" and self.range is not None and self.range[0] <= 0:
+            raise ParameterError("transfer function: a log scale needs a range with low > 0")
 
     @classmethod
     def ramp(cls, low: float, high: float, alpha: float, colormap: Any = "viridis", **kwargs) -> "TransferFunction":

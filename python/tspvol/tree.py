@@ -164,6 +164,10 @@ class Tree:
 def _step(t: Any) -> int:
     if isinstance(t, bool) or not isinstance(t, numbers.Integral):
         raise InputTypeError(f"step t must be an integer, got {t!r}")
+    if abs(int(t)) > 2**62:
+        from .errors import StepOutOfRangeError
+
+        raise StepOutOfRangeError(f"step {t} is out of range")
     return int(t)
 
 
@@ -195,6 +199,10 @@ def build(
         raise StoreError("writing a tree to a store on disk is not available in this version; pass path=None")
     if isinstance(brick, bool) or not isinstance(brick, numbers.Integral):
         raise InputTypeError(f"brick must be an integer, got {brick!r}")
+    if not 8 <= brick <= 128:
+        from .errors import ParameterError
+
+        raise ParameterError(f"brick: must be a power of two from 8 to 128, got {brick}")
     if not isinstance(metric, str):
         raise InputTypeError(f"metric must be a string, got {metric!r}")
     series = _as_series(data)

@@ -314,6 +314,10 @@ impl CoreRenderer {
         frame_to_py(py, frame)
     }
 
+    fn threads(&self) -> usize {
+        self.renderer.threads()
+    }
+
     /// (bytes used, budget, entries)
     fn cache_usage(&self) -> (usize, usize, usize) {
         self.renderer.cache_usage()

@@ -208,7 +208,9 @@ impl View {
     /// Front-to-back order of octree children for this view, in voxel space.
     pub fn order(&self) -> ViewOrder {
         if self.perspective {
-            ViewOrder::Eye(std::array::from_fn(|a| (self.position[a] - self.origin[a]) / self.spacing[a]))
+            // The eye exactly as the rays see it (rounded to f32), so that a sample at the eye
+            // lies on the side of a split plane that the order puts first.
+            ViewOrder::Eye(std::array::from_fn(|a| ((self.position[a] - self.origin[a]) / self.spacing[a]) as f32 as f64))
         } else {
             ViewOrder::Direction(std::array::from_fn(|a| self.forward[a] / self.spacing[a]))
         }

@@ -175,6 +175,11 @@ impl Renderer {
         &self.tree
     }
 
+    /// Threads a frame is rendered with.
+    pub fn threads(&self) -> usize {
+        self.pool.as_ref().map_or_else(rayon::current_num_threads, |p| p.current_num_threads())
+    }
+
     pub fn settings(&self) -> &RenderSettings {
         &self.settings
     }

@@ -81,97 +81,89 @@ impl TransferFunction {
         }
         let xs: Vec<f32> = self.opacity.iter().map(|p| p[0] as f32).collect();
         let alphas: Vec<f32> = self.opacity.iter().map(|p| p[1] as f32).collect();
-        let mut classifier = Classifier {
+        let slopes = xs
+            .windows(2)
+            .zip(alphas.windows(2))
+            .map(|(x, a)| if x[1] > x[0] { (a[1] - a[0]) / (x[1] - x[0]) } else { 0.0 })
+            .collect();
+        Ok(Classifier {
             xs,
             alphas,
+            slopes,
             colors: self.colors.clone(),
             lo: lo as f32,
             inv_width: (1.0 / (hi - lo)) as f32,
             log: self.scale == Scale::Log,
-            table: Vec::new(),
-            kink: Vec::new(),
-            table_lo: 0.0,
-            table_scale: 0.0,
-        };
-        classifier.tabulate(self, data_range, dt);
-        Ok(classifier)
+            correction: OpacityCorrection::new(dt),
+        })
     }
 }
 
-/// Cells of the classification table. 1024 entries of 16 bytes stay in L1.
-const TABLE_CELLS: usize = 1024;
+/// 1 - (1 - alpha)^dt, tabulated over alpha: a `powf` per sample would cost more than the
+/// trilinear interpolation. Exact at alpha = 0 (zero opacity stays exactly zero) and the
+/// identity when dt = 1; elsewhere within 1e-6 except for alpha within 1e-3 of 1.
+#[derive(Clone, Debug)]
+struct OpacityCorrection {
+    table: Vec<f32>,
+    identity: bool,
+}
 
-/// The transfer function prepared for one sample step.
-///
-/// Per sample, the premultiplied colour and opacity come from a table over value, linear
-/// within each cell (`classify`). The table spans every value where the colour map or the
-/// opacity changes; beyond it both are constant, so clamping is exact. Zero opacity is kept
-/// exact: a cell without a control point is linear in opacity, so its interpolant is zero only
-/// where the opacity is; a cell holding a control point (a "kink") checks the exact
-/// piecewise-linear opacity first. That makes `transparent`, which the item skip relies on,
-/// agree with what the samples draw.
+const CORRECTION_ENTRIES: usize = 4096;
+
+impl OpacityCorrection {
+    fn new(dt: f64) -> Self {
+        let table = (0..=CORRECTION_ENTRIES)
+            .map(|i| (1.0 - (1.0 - i as f64 / CORRECTION_ENTRIES as f64).powf(dt)) as f32)
+            .collect();
+        OpacityCorrection { table, identity: dt == 1.0 }
+    }
+
+    #[inline(always)]
+    fn apply(&self, alpha: f32) -> f32 {
+        if self.identity {
+            return alpha;
+        }
+        let x = alpha * CORRECTION_ENTRIES as f32;
+        debug_assert!((0.0..=CORRECTION_ENTRIES as f32).contains(&x));
+        // SAFETY: alpha is in [0, 1] (validated control points, linear in between), so x is in
+        // [0, CORRECTION_ENTRIES] and the unchecked conversion cannot overflow.
+        let i = (unsafe { x.to_int_unchecked::<u32>() } as usize).min(CORRECTION_ENTRIES - 1);
+        let t = x - i as f32;
+        // SAFETY: i + 1 <= CORRECTION_ENTRIES, the table has CORRECTION_ENTRIES + 1 entries.
+        let (a, b) = unsafe { (*self.table.get_unchecked(i), *self.table.get_unchecked(i + 1)) };
+        a + t * (b - a)
+    }
+}
+
+/// The transfer function prepared for one sample step: the exact piecewise-linear opacity, the
+/// opacity correction for the step, and the colour map. `classify` is what every sample (and
+/// every MEAN item) goes through; `transparent`, which the item skip relies on, evaluates the
+/// same opacity function, so skipping never changes an image.
 #[derive(Clone, Debug)]
 pub struct Classifier {
     xs: Vec<f32>,
     alphas: Vec<f32>,
+    /// Opacity slope of each segment between consecutive points.
+    slopes: Vec<f32>,
     colors: Vec<[f32; 3]>,
     lo: f32,
     inv_width: f32,
     log: bool,
-    /// `TABLE_CELLS + 1` edges: premultiplied RGB and per-sample opacity.
-    table: Vec<[f32; 4]>,
-    kink: Vec<bool>,
-    table_lo: f32,
-    table_scale: f32,
+    correction: OpacityCorrection,
 }
 
 impl Classifier {
-    fn tabulate(&mut self, tf: &TransferFunction, data_range: [f32; 2], dt: f64) {
-        let [clo, chi] = tf.range.unwrap_or([data_range[0] as f64, data_range[1] as f64]);
-        let first = self.xs[0] as f64;
-        let last = self.xs[self.xs.len() - 1] as f64;
-        let lo = clo.min(first);
-        let mut hi = chi.max(last);
-        if hi <= lo {
-            hi = lo + 1.0;
-        }
-        let width = (hi - lo) / TABLE_CELLS as f64;
-        let edge = |e: usize| lo + e as f64 * width;
-        self.table = (0..=TABLE_CELLS)
-            .map(|e| {
-                let v = edge(e) as f32;
-                let alpha = self.alpha(v) as f64;
-                let a = (1.0 - (1.0 - alpha).powf(dt)) as f32;
-                let c = self.color(v);
-                [c[0] * a, c[1] * a, c[2] * a, a]
-            })
-            .collect();
-        self.kink = (0..TABLE_CELLS)
-            .map(|i| self.xs.iter().any(|&x| edge(i) <= x as f64 && x as f64 <= edge(i + 1)))
-            .collect();
-        self.table_lo = lo as f32;
-        self.table_scale = (1.0 / width) as f32;
-    }
-
     /// Premultiplied RGB and the opacity of one sample of value `v`, or None where the
     /// opacity is zero.
     #[inline(always)]
     pub fn classify(&self, v: f32) -> Option<[f32; 4]> {
-        let u = ((v - self.table_lo) * self.table_scale).clamp(0.0, TABLE_CELLS as f32);
-        // SAFETY: u is clamped to [0, TABLE_CELLS] (v is finite: the build refuses NaN and Inf),
-        // so the unchecked conversion cannot overflow.
-        debug_assert!(u.is_finite());
-        let i = (unsafe { u.to_int_unchecked::<u32>() } as usize).min(TABLE_CELLS - 1);
-        let t = u - i as f32;
-        debug_assert!(i + 1 < self.table.len());
-        // SAFETY: i <= TABLE_CELLS - 1 and the table has TABLE_CELLS + 1 entries.
-        let (a, b, kink) = unsafe { (self.table.get_unchecked(i), self.table.get_unchecked(i + 1), *self.kink.get_unchecked(i)) };
-        if kink && self.alpha(v) <= 0.0 {
+        let alpha = self.alpha(v);
+        if alpha <= 0.0 {
             return None;
         }
-        // Four lanes at once (one SSE lerp).
-        let s: [f32; 4] = std::array::from_fn(|c| a[c] + t * (b[c] - a[c]));
-        (s[3] > 0.0).then_some(s)
+        let a = self.correction.apply(alpha);
+        let c = self.color(v);
+        Some([c[0] * a, c[1] * a, c[2] * a, a])
     }
 
     /// Opacity per unit length at value `v`: the piecewise-linear function, clamped.
@@ -191,17 +183,18 @@ impl Classifier {
         while xs[i] < v {
             i += 1;
         }
-        let t = (v - xs[i - 1]) / (xs[i] - xs[i - 1]);
-        self.alphas[i - 1] + t * (self.alphas[i] - self.alphas[i - 1])
+        self.alphas[i - 1] + (v - xs[i - 1]) * self.slopes[i - 1]
     }
 
     /// Colour map at value `v` (straight colour).
+    #[inline(always)]
     pub fn color(&self, v: f32) -> [f32; 3] {
         let x = if self.log { if v > 0.0 { v.ln() } else { f32::NEG_INFINITY } } else { v };
         let u = ((x - self.lo) * self.inv_width).clamp(0.0, 1.0);
         let last = self.colors.len() - 1;
         let f = u * last as f32;
-        let i = (f as usize).min(last - 1);
+        // SAFETY: f is in [0, last] (u is clamped and not NaN: v is finite).
+        let i = (unsafe { f.to_int_unchecked::<u32>() } as usize).min(last - 1);
         let t = f - i as f32;
         let (a, b) = (self.colors[i], self.colors[i + 1]);
         [a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1]), a[2] + t * (b[2] - a[2])]
@@ -280,7 +273,7 @@ mod tests {
     }
 
     #[test]
-    fn the_table_is_transparent_exactly_where_the_opacity_is_zero() {
+    fn samples_are_transparent_exactly_where_the_opacity_is_zero() {
         let c = tf(vec![[2.0, 0.0], [2.0001, 0.8], [5.0, 0.0]]).classifier([0.0, 10.0], 0.5).unwrap();
         for i in 0..20000 {
             let v = i as f32 * 0.0005;

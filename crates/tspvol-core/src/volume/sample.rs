@@ -44,11 +44,12 @@ impl<'a> VoxelBlock<'a> {
         // SAFETY: the ray caster only samples positions inside the block's owned box, and the
         // block carries one ghost voxel below and two above it (debug-asserted above).
         let v = |off: usize| unsafe { *self.data.get_unchecked(o + off) };
-        let c00 = lerp(v(0), v(1), tx);
-        let c10 = lerp(v(sy), v(sy + 1), tx);
-        let c01 = lerp(v(sz), v(sz + 1), tx);
-        let c11 = lerp(v(sy + sz), v(sy + sz + 1), tx);
-        lerp(lerp(c00, c10, ty), lerp(c01, c11, ty), tz)
+        // Weights rather than nested lerps: the products are independent of each other, so the
+        // dependency chain is three levels shorter.
+        let (ux, uy, uz) = (1.0 - tx, 1.0 - ty, 1.0 - tz);
+        let (w00, w10, w01, w11) = (uy * uz, ty * uz, uy * tz, ty * tz);
+        let row = |off: usize, w: f32| (v(off) * ux + v(off + 1) * tx) * w;
+        (row(0, w00) + row(sy, w10)) + (row(sz, w01) + row(sy + sz, w11))
     }
 
     /// Central-difference gradient of the interpolated field, one voxel either side, in units of

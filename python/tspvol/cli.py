@@ -1,0 +1,362 @@
+"""The ``tspvol`` command line: ``demo``, ``render`` and ``info``.
+
+Every error a user can cause (a bad option, an unknown data set, a step out of range, a bad
+transfer function) ends as one line on stderr, ``error: ...``, and exit code 2.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from contextlib import nullcontext
+from enum import Enum
+from pathlib import Path
+from typing import Any, Optional
+
+import typer
+from typer.core import TyperGroup
+
+try:  # newer typer vendors click; older releases depend on click itself
+    from typer._click import exceptions as _click_errors
+except ImportError:  # pragma: no cover
+    from click import exceptions as _click_errors
+
+from . import __version__
+from .errors import StepOutOfRangeError, TspvolError
+from .inputs import describe_inputs, load_input
+
+__all__ = ["app", "main", "parse_pairs", "parse_numbers"]
+
+EXIT_BAD_INPUT = 2
+UsageError = _click_errors.UsageError
+# Raised for a bare `tspvol` by click >= 8.2; older click prints the help itself.
+_NO_ARGS_IS_HELP = tuple(filter(None, [getattr(_click_errors, "NoArgsIsHelpError", None)]))
+
+
+# ----------------------------------------------------------------------------- error handling
+def _one_line(text: str) -> str:
+    return " ".join(str(text).split())
+
+
+def _fail(message: str) -> int:
+    sys.stderr.write(f"error: {_one_line(message)}\n")
+    sys.stderr.flush()
+    return EXIT_BAD_INPUT
+
+
+class _OneLineErrors(TyperGroup):
+    """The command group, turning every user error into one ``error:`` line and exit code 2.
+
+    Done in ``main`` rather than in each command so that option parsing errors (raised by the
+    parser before any command runs) get the same treatment as errors from tspvol itself."""
+
+    def main(self, args=None, prog_name=None, complete_var=None, standalone_mode=True, **extra):
+        try:
+            code = super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
+        except _NO_ARGS_IS_HELP as exc:
+            sys.stdout.write(exc.format_message())
+            code = EXIT_BAD_INPUT
+        except UsageError as exc:
+            where = exc.ctx.command_path if exc.ctx is not None else "tspvol"
+            code = _fail(f"{exc.format_message()} (see '{where} --help')")
+        except (TspvolError, ValueError, TypeError) as exc:
+            code = _fail(str(exc))
+        except typer.Abort:
+            code = _fail("aborted")
+        code = code if isinstance(code, int) else 0
+        if standalone_mode:
+            sys.exit(code)
+        return code
+
+
+app = typer.Typer(
+    cls=_OneLineErrors,
+    name="tspvol",
+    help="Fast volume rendering of time-varying fields with a time-space partitioning (TSP) tree.",
+    no_args_is_help=True,
+    add_completion=False,
+    rich_markup_mode=None,  # plain help, rewrapped to the terminal
+    pretty_exceptions_show_locals=False,  # locals hold whole volumes
+    context_settings={"help_option_names": ["-h", "--help"]},
+)
+
+
+def main(argv: list[str] | None = None) -> None:
+    """The console script ``tspvol``."""
+    app(args=argv, prog_name="tspvol")
+
+
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"tspvol {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: bool = typer.Option(False, "--version", callback=_version, is_eager=True, help="Print the version and exit."),
+) -> None:
+    """Fast volume rendering of time-varying fields with a time-space partitioning (TSP) tree."""
+
+
+# ----------------------------------------------------------------------------- option parsing
+def parse_numbers(text: str, count: int, option: str, example: str) -> tuple[float, ...]:
+    """``count`` comma-separated numbers, e.g. ``"0.1,0.2,0.3"``."""
+    parts = [p.strip() for p in text.split(",")]
+    try:
+        values = tuple(float(p) for p in parts)
+    except ValueError:
+        values = ()
+    if len(values) != count or not all(math.isfinite(v) for v in values):
+        raise typer.BadParameter(f"expected {count} comma-separated numbers such as {example!r}, got {text!r}",
+                                 param_hint=option)
+    return values
+
+
+def parse_pairs(text: str, option: str, example: str) -> list[tuple[float, float]]:
+    """Comma-separated ``a:b`` pairs of numbers, e.g. ``"1:0,3.8:0.03"``."""
+    pairs = []
+    for part in text.split(","):
+        a, colon, b = part.partition(":")
+        try:
+            pair = (float(a), float(b)) if colon else None
+        except ValueError:
+            pair = None
+        if pair is None:
+            raise typer.BadParameter(f"expected pairs a:b separated by commas such as {example!r}, got {part.strip()!r}",
+                                     param_hint=option)
+        pairs.append(pair)
+    return pairs
+
+
+def _check_output(path: Path) -> None:
+    if path.suffix.lower() != ".png":
+        raise typer.BadParameter(f"the output is written as PNG; give a .png file name, got {str(path)!r}", param_hint="'-o'")
+    parent = path.parent if str(path.parent) else Path(".")
+    if not parent.is_dir():
+        raise typer.BadParameter(f"directory {str(parent)!r} does not exist", param_hint="'-o'")
+
+
+def _check_step(t: int, steps: int) -> None:
+    # Checked before the build, which the same error would otherwise wait for.
+    if not 0 <= t < steps:
+        raise StepOutOfRangeError(f"step {t} is out of range: the series has steps 0 to {steps - 1}")
+
+
+def _show_progress(option: Optional[bool]) -> bool:
+    """--progress / --no-progress, or by default only when stderr is a terminal."""
+    return sys.stderr.isatty() if option is None else option
+
+
+def _load(spec: str, progress: bool):
+    """The INPUT array, with a spinner while a data set is generated."""
+    from rich.console import Console
+
+    status = Console(stderr=True).status(f"loading {spec}") if progress else nullcontext()
+    with status:
+        return load_input(spec)
+
+
+class Scale(str, Enum):
+    linear = "linear"
+    log = "log"
+
+
+class Metric(str, Enum):
+    range = "range"
+    cov = "cov"
+
+
+INPUT_HELP = f"A data set, optionally sized: {describe_inputs()}; or a .npy file holding a (T, nz, ny, nx) array."
+PROGRESS_HELP = "Show progress bars on stderr (default: when stderr is a terminal)."
+
+
+# ----------------------------------------------------------------------------- render
+@app.command(short_help="Render one frame to a PNG.")
+def render(
+    input: str = typer.Argument(..., metavar="INPUT", help=INPUT_HELP, show_default=False),
+    out: Path = typer.Option(..., "-o", "--out", help="Output PNG file.", show_default=False),
+    t: int = typer.Option(0, "--t", "-t", help="Time step to render."),
+    spatial_tol: float = typer.Option(0.0, "--spatial-tol", "--ts", min=0.0, help="Spatial error tolerance (0 = exact)."),
+    temporal_tol: float = typer.Option(0.0, "--temporal-tol", "--tt", min=0.0, help="Temporal error tolerance (0 = exact)."),
+    width: int = typer.Option(512, min=1, help="Image width in pixels."),
+    height: int = typer.Option(512, min=1, help="Image height in pixels."),
+    azimuth: float = typer.Option(30.0, help="Camera azimuth in degrees (0 = looking from the +z side)."),
+    elevation: float = typer.Option(20.0, help="Camera elevation in degrees."),
+    zoom: float = typer.Option(1.0, help="Zoom factor (1 frames the whole volume)."),
+    fov: Optional[float] = typer.Option(None, help="Vertical field of view in degrees; omit for orthographic."),
+    colormap: str = typer.Option("viridis", help="Matplotlib colour map name."),
+    opacity: Optional[str] = typer.Option(
+        None, metavar="V:A,V:A,...",
+        help="Opacity control points value:alpha (alpha per unit world length), ascending in value. "
+             "Default: a ramp from 0 at the low end of the range to 4 / diagonal at the high end."),
+    value_range: Optional[str] = typer.Option(None, "--range", metavar="LO,HI", help="Colour range (default: the data range)."),
+    scale: Scale = typer.Option(Scale.linear, help="Colour scale."),
+    step: float = typer.Option(0.5, help="Sample step along rays, in world units."),
+    shading: bool = typer.Option(False, "--shading/--no-shading", help="Gradient Blinn-Phong shading with a head light."),
+    background: str = typer.Option("0,0,0", metavar="R,G,B", help="Background colour, components in [0, 1]."),
+    brick: int = typer.Option(32, help="Leaf brick size of the tree (a power of two, 8 to 128)."),
+    metric: Metric = typer.Option(Metric.range, help="Error metric: range (fraction of the data range) or cov (the paper's)."),
+    reference: bool = typer.Option(False, "--reference", help="Use the reference renderer (plain ray march, no tree)."),
+    memory_budget: Optional[str] = typer.Option(None, help="Renderer cache budget, e.g. 512MB (default: the package default)."),
+    threads: Optional[int] = typer.Option(None, min=1, help="Render threads (default: all cores)."),
+    progress: Optional[bool] = typer.Option(None, "--progress/--no-progress", help=PROGRESS_HELP, show_default=False),
+) -> None:
+    """Render one frame of INPUT to a PNG and print the frame's statistics."""
+    import tspvol
+
+    _check_output(out)
+    points = parse_pairs(opacity, "'--opacity'", "1:0,3.8:0.03") if opacity is not None else None
+    lo_hi = parse_numbers(value_range, 2, "'--range'", "1,3.8") if value_range is not None else None
+    bg = parse_numbers(background, 3, "'--background'", "1,1,1")
+    # The transfer function checks the colour map and range now, before the slow part.
+    tf = tspvol.TransferFunction(colormap, points, range=lo_hi, scale=scale.value)
+    show = _show_progress(progress)
+
+    data = _load(input, show)
+    _check_step(t, data.shape[0])
+    tree = tspvol.build(data, brick=brick, metric=metric.value, progress=show)
+    del data
+    camera = tspvol.Camera.orbit(tree, azimuth=azimuth, elevation=elevation, zoom=zoom, fov=fov)
+    renderer = tspvol.Renderer(tree, width, height, camera, tf, step=step, shading=shading, background=bg,
+                               memory_budget=memory_budget, threads=threads)
+    frame = renderer.render_reference(t) if reference else renderer.render(t, spatial_tol, temporal_tol)
+    frame.save(out)
+    typer.echo(frame_summary(frame, reference, spatial_tol, temporal_tol, out))
+
+
+def frame_summary(frame, reference: bool, spatial_tol: float, temporal_tol: float, out: Path) -> str:
+    """The frame's statistics in one line."""
+    s = frame.stats
+    head = f"step {frame.t} {frame.width}x{frame.height}"
+    if reference:
+        return f"{head} reference: {s['ms']:.1f} ms, {s['samples']} samples -> {out}"
+    return (
+        f"{head} ts={spatial_tol:g} tt={temporal_tol:g}: {s['ms']:.1f} ms "
+        f"(traverse {s.get('traverse_ms', 0.0):.1f}, render {s.get('render_ms', 0.0):.1f}, composite {s.get('composite_ms', 0.0):.1f}); "
+        f"items mean/data/skipped {s['items_mean']}/{s['items_data']}/{s['items_skipped']}; "
+        f"images reused/rendered {s['images_reused']}/{s['images_rendered']}; "
+        f"bricks {s['bricks_loaded']} ({s['bytes_read'] / 1e6:.2f} MB); {s['samples']} samples -> {out}"
+    )
+
+
+# ----------------------------------------------------------------------------- info
+DEFAULT_INFO_TOLERANCES = ["0:0", "0:0.01", "0.01:0", "0.05:0.05"]
+
+
+@app.command(short_help="Build the tree and print its summary.")
+def info(
+    input: str = typer.Argument(..., metavar="INPUT", help=INPUT_HELP, show_default=False),
+    brick: int = typer.Option(32, help="Leaf brick size of the tree (a power of two, 8 to 128)."),
+    metric: Metric = typer.Option(Metric.range, help="Error metric: range (fraction of the data range) or cov (the paper's)."),
+    tol: Optional[list[str]] = typer.Option(
+        None, metavar="TS:TT",
+        help=f"A spatial:temporal tolerance pair to count the selection at; repeat for more "
+             f"(default: {' '.join(DEFAULT_INFO_TOLERANCES)})."),
+    progress: Optional[bool] = typer.Option(None, "--progress/--no-progress", help=PROGRESS_HELP, show_default=False),
+) -> None:
+    """Build the TSP tree of INPUT and print its summary and, per step, how many items the
+    traversal selects at a few tolerances."""
+    import tspvol
+    from rich.console import Console
+
+    tolerances = [p for text in (tol or DEFAULT_INFO_TOLERANCES) for p in parse_pairs(text, "'--tol'", "0:0.01")]
+    for ts, tt in tolerances:
+        if ts < 0 or tt < 0:  # as the renderer, but before the build rather than after it
+            raise typer.BadParameter(f"tolerances must be >= 0, got {ts:g}:{tt:g}", param_hint="'--tol'")
+    show = _show_progress(progress)
+    data = _load(input, show)
+    clock = time.perf_counter()
+    tree = tspvol.build(data, brick=brick, metric=metric.value, progress=show)
+    build_s = time.perf_counter() - clock
+    del data
+
+    console = Console()
+    console.print(summary_table(tree.summary(), build_s, input))
+    console.print(selection_table(tree, tolerances))
+
+
+def summary_table(summary: dict[str, Any], build_s: float, title: str):
+    from rich.table import Table
+
+    table = Table(title=f"TSP tree of {title}", show_header=False)
+    table.add_column("", style="bold")
+    table.add_column("")
+    T, nz, ny, nx = summary["shape"]
+    lo, hi = summary["value_range"]
+    rows = [
+        ("shape", f"{T} steps x {nz} x {ny} x {nx} (T, nz, ny, nx)"),
+        ("brick", str(summary["brick"])),
+        ("metric", summary["metric"]),
+        ("spacing", ", ".join(f"{v:g}" for v in summary["spacing"])),
+        ("value range", f"{lo:.6g} to {hi:.6g}"),
+        ("nodes", str(summary["nodes"])),
+        ("leaves", str(summary["leaves"])),
+        ("spans per node", str(summary["spans_per_node"])),
+        ("tree size", f"{summary['tree_bytes'] / 1e6:.3f} MB"),
+        ("data size", f"{summary['data_bytes'] / 1e6:.3f} MB (float32)"),
+        ("tree / data", f"{summary['tree_percent_of_data']:.3f}%"),
+        ("build time", f"{build_s:.2f} s"),
+    ]
+    for key, value in rows:
+        table.add_row(key, value)
+    return table
+
+
+def selection_table(tree, tolerances: list[tuple[float, float]]):
+    """Items selected per step, one column per tolerance pair: DATA / MEAN counts, and how many
+    of them have a span that starts at this step (an animation must render those anew)."""
+    from rich.table import Table
+
+    table = Table(title="items selected per step: DATA / MEAN (spans starting at the step)")
+    table.add_column("step", justify="right")
+    for ts, tt in tolerances:
+        table.add_column(f"ts={ts:g} tt={tt:g}", justify="right")
+    for t in range(tree.steps):
+        cells = []
+        for ts, tt in tolerances:
+            items = tree.select(t, ts, tt)
+            data_items = int((items["kind"] == 1).sum())
+            starting = int((items["a"] == t).sum())
+            cells.append(f"{data_items} / {len(items['kind']) - data_items} ({starting})")
+        table.add_row(str(t), *cells)
+    return table
+
+
+# ----------------------------------------------------------------------------- demo
+@app.command(short_help="Repeat the paper's shock-wave experiments.")
+def demo(
+    out: Path = typer.Option(Path("tspvol-demo"), "--out", "-o", help="Directory for frames, movie and report."),
+    width: int = typer.Option(300, min=1, help="Image width in pixels (the paper's 300)."),
+    height: int = typer.Option(300, min=1, help="Image height in pixels."),
+    quick: bool = typer.Option(False, "--quick", help="A small shock wave (128 x 32 x 32, 8 steps) for a fast check."),
+    progress: Optional[bool] = typer.Option(None, "--progress/--no-progress", help=PROGRESS_HELP, show_default=False),
+) -> None:
+    """Repeat the paper's shock-wave experiments (Tables 2, 3, 6): build the tree, render the
+    animation at temporal tolerance 0 and 0.01 and with the reference renderer, render one step
+    at four spatial tolerances, and write frames, an MP4 and report.md / report.json."""
+    from . import demo as demo_module
+
+    if out.exists() and not out.is_dir():
+        raise typer.BadParameter(f"{str(out)!r} exists and is not a directory", param_hint="'--out'")
+    report = demo_module.run(out, width=width, height=height, quick=quick, progress=_show_progress(progress))
+    _print_demo_summary(report, out)
+
+
+def _print_demo_summary(report: dict, out: Path) -> None:
+    from .demo import psnr_text, ratio_text
+
+    t2, t3, t6 = report["table2"], report["table3"]["rows"], report["table6"]["totals"]
+    spatial = ", ".join(f"ts={r['spatial_tol']:g}: {ratio_text(r['speedup'])}x" for r in t3 if r["step"] == 0)
+    typer.echo(
+        f"tree {t2['tree_percent_of_data']:.3f}% of data, built in {t2['build_s']:.2f} s; "
+        f"step 0 speed-ups {spatial}; animation at tt=0.01 {ratio_text(t6['speedup'])}x faster "
+        f"(per step {ratio_text(t6['speedup_min_after_step0'])} to {ratio_text(t6['speedup_max_after_step0'])}), "
+        f"lowest PSNR {psnr_text(t6['psnr_min_db'])} dB"
+    )
+    typer.echo(f"report: {out / 'report.md'} ({report['timings_s']['total_s']:.1f} s)")
+
+
+if __name__ == "__main__":
+    main()

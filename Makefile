@@ -21,7 +21,7 @@ $(BIN)/python:
 
 $(VENV)/.deps: pyproject.toml | $(BIN)/python
 	@command -v cargo >/dev/null || { echo "error: cargo (Rust) is needed: https://rustup.rs"; exit 1; }
-	$(BIN)/python -m pip install --quiet "maturin>=1.5,<2" $$($(BIN)/python -c "import tomllib; p = tomllib.load(open('pyproject.toml', 'rb'))['project']; print(' '.join(repr(d) for d in p['dependencies'] + p['optional-dependencies']['test']))" | tr -d "'")
+	$(BIN)/python -m pip install --quiet "maturin>=1.5,<2" $$($(BIN)/python -c "import tomllib; p = tomllib.load(open('pyproject.toml', 'rb'))['project']; print(' '.join(repr(d) for d in p['dependencies'] + p['optional-dependencies']['test'] + p['optional-dependencies']['io']))" | tr -d "'")
 	touch $@
 
 venv: $(VENV)/.deps ## Create the virtualenv with every dependency

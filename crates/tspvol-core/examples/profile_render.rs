@@ -38,7 +38,8 @@ fn main() {
         shading: shading.then(Shading::default),
         termination: 0.999999,
     };
-    let renderer = Renderer::new(tree.clone(), series.clone(), settings, 1 << 30, None).unwrap();
+    let bricks = Arc::new(tspvol_core::brick::StepBricks(series.clone()));
+    let renderer = Renderer::new(tree.clone(), bricks, settings, 1 << 30, None).unwrap();
     let mut best = f64::INFINITY;
     let mut samples = 0;
     for _ in 0..frames {

@@ -9,8 +9,7 @@ use super::camera::View;
 use super::raycast::{March, OwnedBox};
 use super::transfer::{Classifier, Shading};
 use crate::brick::Brick;
-use crate::error::Result;
-use crate::volume::StepSource;
+use crate::volume::Grid;
 
 pub struct ReferenceImage {
     /// Premultiplied RGBA, row-major.
@@ -18,18 +17,17 @@ pub struct ReferenceImage {
     pub samples: u64,
 }
 
+/// Ray marches `whole`, the padded grid at one step (`BrickSource::whole_step`).
 #[allow(clippy::too_many_arguments)]
 pub fn render_reference(
-    source: &dyn StepSource,
-    step: usize,
+    grid: &Grid,
+    whole: &Brick,
     view: &View,
     classifier: &Classifier,
     shading: Option<&Shading>,
     dt: f32,
     termination: f32,
-) -> Result<ReferenceImage> {
-    let grid = source.grid();
-    let whole = Brick::read(source, step, [0; 3], grid.dims)?;
+) -> ReferenceImage {
     let bounds = OwnedBox::grid(grid.dims);
     let march = March {
         block: whole.block(),
@@ -54,5 +52,5 @@ pub fn render_reference(
             samples
         })
         .sum();
-    Ok(ReferenceImage { pixels, samples })
+    ReferenceImage { pixels, samples }
 }

@@ -16,11 +16,10 @@ use super::raycast::{constant_run, March, OwnedBox};
 use super::reference::render_reference;
 use super::transfer::{Classifier, Shading, TransferFunction};
 use crate::brick::cache::{ByteLru, Weigh};
-use crate::brick::Brick;
+use crate::brick::{Brick, BrickSource};
 use crate::error::{Error, Result};
 use crate::tsp::traverse::{check_step, check_tolerance};
 use crate::tsp::{Item, Kind, Tree};
-use crate::volume::StepSource;
 
 /// Every setting that changes pixels, validated together in `Renderer::new` and `set_settings`.
 #[derive(Clone, Debug, PartialEq)]
@@ -104,6 +103,8 @@ pub struct FrameStats {
     pub bricks_loaded: u64,
     pub bytes_read: u64,
     pub cache_hits: u64,
+    /// Milliseconds spent waiting on brick reads, summed over the workers that waited.
+    pub stall_ms: f64,
     pub samples: u64,
     pub cache_bytes: u64,
 }
@@ -126,7 +127,7 @@ struct Prepared {
 
 pub struct Renderer {
     tree: Arc<Tree>,
-    source: Arc<dyn StepSource>,
+    source: Arc<dyn BrickSource>,
     settings: RenderSettings,
     prepared: Prepared,
     cache: Mutex<ByteLru<CacheKey, Cached>>,
@@ -149,7 +150,7 @@ impl Renderer {
     /// `threads`: None uses the global rayon pool; Some(n) a pool of n threads (1 = serial).
     pub fn new(
         tree: Arc<Tree>,
-        source: Arc<dyn StepSource>,
+        source: Arc<dyn BrickSource>,
         settings: RenderSettings,
         memory_budget: usize,
         threads: Option<usize>,
@@ -235,15 +236,16 @@ impl Renderer {
         self.install(|| {
             let start = Instant::now();
             let p = &self.prepared;
+            let whole = self.source.whole_step(&self.tree.octree, t)?;
             let r = render_reference(
-                self.source.as_ref(),
-                t,
+                &self.tree.grid,
+                &whole,
                 &p.view,
                 &p.classifier,
                 self.settings.shading.as_ref(),
                 p.dt,
                 p.termination,
-            )?;
+            );
             let ms = start.elapsed().as_secs_f64() * 1e3;
             let stats = FrameStats { ms, render_ms: ms, samples: r.samples, ..Default::default() };
             Ok(Frame { width: p.view.width, height: p.view.height, image: straight_alpha(&r.pixels), stats })
@@ -294,6 +296,7 @@ impl Renderer {
         stats.bricks_loaded = counters.bricks_loaded.load(Ordering::Relaxed);
         stats.bytes_read = counters.bytes_read.load(Ordering::Relaxed);
         stats.cache_hits = stats.images_reused + counters.brick_hits.load(Ordering::Relaxed);
+        stats.stall_ms = counters.stall_us.load(Ordering::Relaxed) as f64 / 1e3;
         stats.render_ms = ms_since(render_start);
 
         let composite_start = Instant::now();
@@ -341,9 +344,11 @@ impl Renderer {
             return Ok(b);
         }
         let node = &self.tree.octree.nodes[self.tree.octree.leaves[leaf] as usize];
-        let brick = Brick::read(self.source.as_ref(), step, node.lo, node.hi)?;
+        let started = Instant::now();
+        let (brick, bytes) = self.source.brick(leaf, node.lo, node.hi, step)?;
+        counters.stall_us.fetch_add(started.elapsed().as_micros() as u64, Ordering::Relaxed);
         counters.bricks_loaded.fetch_add(1, Ordering::Relaxed);
-        counters.bytes_read.fetch_add((brick.data.len() * 4) as u64, Ordering::Relaxed);
+        counters.bytes_read.fetch_add(bytes as u64, Ordering::Relaxed);
         let cached = Arc::new(Cached::Brick(brick));
         self.lock_cache().insert(key, cached.clone());
         Ok(cached)
@@ -413,6 +418,8 @@ struct Counters {
     bricks_loaded: AtomicU64,
     bytes_read: AtomicU64,
     brick_hits: AtomicU64,
+    /// Microseconds spent waiting on brick reads, summed over workers.
+    stall_us: AtomicU64,
 }
 
 fn ms_since(t: Instant) -> f64 {
@@ -427,7 +434,7 @@ mod tests {
     use crate::tsp::Metric;
     use crate::volume::{Grid, MemorySeries};
 
-    fn setup(dims: [usize; 3], steps: usize) -> (Arc<Tree>, Arc<MemorySeries>) {
+    fn setup(dims: [usize; 3], steps: usize) -> (Arc<Tree>, Arc<dyn BrickSource>) {
         let mut data = Vec::new();
         for t in 0..steps {
             for z in 0..dims[2] {
@@ -442,7 +449,7 @@ mod tests {
         let grid = Grid::new(dims, [1.0, 1.2, 0.9], [0.5, -1.0, 2.0]).unwrap();
         let series = Arc::new(MemorySeries::new(grid, steps, data).unwrap());
         let tree = Arc::new(build(series.as_ref(), BuildOptions { brick: 8, metric: Metric::Range }, &|_, _| {}).unwrap());
-        (tree, series)
+        (tree, Arc::new(crate::brick::StepBricks(series)))
     }
 
     fn settings(tree: &Tree, fov: Option<f64>, azimuth: f64, shading: bool) -> RenderSettings {

@@ -13,10 +13,29 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use rayon::prelude::*;
 
 use super::{Metric, Octree, SpanStats, TimeTree, Tree};
-use crate::brick::Brick;
+use crate::brick::{Brick, BrickSource};
 use crate::error::Result;
 use crate::stats::Moments;
-use crate::volume::StepSource;
+use crate::volume::{Grid, StepSource};
+
+/// A borrowed step source seen as a brick source.
+struct Borrowed<'a>(&'a dyn StepSource);
+
+impl BrickSource for Borrowed<'_> {
+    fn grid(&self) -> &Grid {
+        self.0.grid()
+    }
+
+    fn steps(&self) -> usize {
+        self.0.steps()
+    }
+
+    fn brick(&self, _leaf: usize, lo: [usize; 3], hi: [usize; 3], step: usize) -> Result<(Brick, usize)> {
+        let brick = Brick::read(self.0, step, lo, hi)?;
+        let bytes = brick.data.len() * 4;
+        Ok((brick, bytes))
+    }
+}
 
 #[derive(Clone, Copy, Debug)]
 pub struct BuildOptions {
@@ -34,10 +53,21 @@ impl Default for BuildOptions {
 pub type Progress<'a> = &'a (dyn Fn(usize, usize) + Sync);
 
 pub fn build(source: &dyn StepSource, options: BuildOptions, progress: Progress) -> Result<Tree> {
+    let value_range = scan_series(source)?;
+    build_from_bricks(&Borrowed(source), value_range, options, progress)
+}
+
+/// Builds the tree from bricks alone (memory or a store) once the series' value range is known:
+/// one pass over each leaf's bricks, parallel over leaves, then the upward aggregation.
+pub fn build_from_bricks(
+    source: &dyn BrickSource,
+    value_range: [f32; 2],
+    options: BuildOptions,
+    progress: Progress,
+) -> Result<Tree> {
     let grid = source.grid().clone();
     let steps = source.steps();
     let octree = Octree::build(grid.dims, options.brick)?;
-    let value_range = scan_series(source)?;
     let range = value_range[1] as f64 - value_range[0] as f64;
     let time = TimeTree::new(steps);
 
@@ -46,9 +76,10 @@ pub fn build(source: &dyn StepSource, options: BuildOptions, progress: Progress)
     let leaves: Vec<LeafStats> = octree
         .leaves
         .par_iter()
-        .map(|&id| {
+        .enumerate()
+        .map(|(leaf, &id)| {
             let node = &octree.nodes[id as usize];
-            let result = LeafPass::new(source, node.lo, node.hi, options.metric, range, &time).run();
+            let result = LeafPass::new(source, leaf, node.lo, node.hi, options.metric, range, &time).run();
             progress(done.fetch_add(1, Ordering::Relaxed) + 1, total);
             result
         })
@@ -127,7 +158,8 @@ struct VoxelMoments {
 }
 
 struct LeafPass<'a> {
-    source: &'a dyn StepSource,
+    source: &'a dyn BrickSource,
+    leaf: usize,
     lo: [usize; 3],
     hi: [usize; 3],
     metric: Metric,
@@ -139,7 +171,8 @@ struct LeafPass<'a> {
 
 impl<'a> LeafPass<'a> {
     fn new(
-        source: &'a dyn StepSource,
+        source: &'a dyn BrickSource,
+        leaf: usize,
         lo: [usize; 3],
         hi: [usize; 3],
         metric: Metric,
@@ -151,7 +184,7 @@ impl<'a> LeafPass<'a> {
             temporal_sum: vec![0.0; time.len()],
             padded_range: vec![[0.0; 2]; source.steps()],
         };
-        LeafPass { source, lo, hi, metric, range, time, out, spare: Vec::new() }
+        LeafPass { source, leaf, lo, hi, metric, range, time, out, spare: Vec::new() }
     }
 
     fn run(mut self) -> Result<LeafStats> {
@@ -188,7 +221,7 @@ impl<'a> LeafPass<'a> {
 
     /// Reads one step of the padded brick; starts the per-voxel moments of its own voxels.
     fn step(&mut self, s: usize, t: usize) -> Result<VoxelMoments> {
-        let brick = Brick::read(self.source, t, self.lo, self.hi)?;
+        let (brick, _) = self.source.brick(self.leaf, self.lo, self.hi, t)?;
         let padded = brick.data.iter().fold([f32::INFINITY, f32::NEG_INFINITY], |[lo, hi], &v| [lo.min(v), hi.max(v)]);
         self.out.padded_range[t] = padded;
         let own: [usize; 3] = std::array::from_fn(|a| self.hi[a] - self.lo[a]);

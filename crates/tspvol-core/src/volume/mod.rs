@@ -6,4 +6,4 @@ pub mod series;
 
 pub use grid::Grid;
 pub use sample::VoxelBlock;
-pub use series::{MemorySeries, StepSource};
+pub use series::{MemorySeries, StepSource, StepView};

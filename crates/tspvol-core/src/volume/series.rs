@@ -80,38 +80,66 @@ impl StepSource for MemorySeries {
     }
 
     fn read_clamped(&self, step: usize, lo: [i64; 3], dims: [usize; 3], out: &mut [f32]) -> Result<()> {
-        debug_assert_eq!(out.len(), dims.iter().product::<usize>());
-        let [nx, ny, nz] = self.grid.dims;
-        let src = self.step(step);
-        let clamp = |v: i64, n: usize| v.clamp(0, n as i64 - 1) as usize;
-        let mut o = 0;
-        for k in 0..dims[2] {
-            let z = clamp(lo[2] + k as i64, nz);
-            for j in 0..dims[1] {
-                let y = clamp(lo[1] + j as i64, ny);
-                let row = &src[(z * ny + y) * nx..(z * ny + y + 1) * nx];
-                // Interior run copied at once; clamped ends element by element.
-                let x_first = lo[0];
-                let dst = &mut out[o..o + dims[0]];
-                let inner_lo = (0i64.max(-x_first)) as usize;
-                let inner_hi = ((nx as i64 - x_first).clamp(0, dims[0] as i64)) as usize;
-                if inner_lo < inner_hi {
-                    let s = (x_first + inner_lo as i64) as usize;
-                    dst[inner_lo..inner_hi].copy_from_slice(&row[s..s + inner_hi - inner_lo]);
-                }
-                for (i, d) in dst.iter_mut().enumerate() {
-                    if i < inner_lo || i >= inner_hi {
-                        *d = row[clamp(x_first + i as i64, nx)];
-                    }
-                }
-                o += dims[0];
-            }
-        }
+        read_clamped(self.step(step), self.grid.dims, lo, dims, out);
         Ok(())
     }
 
     fn scan(&self, step: usize) -> Result<[f32; 2]> {
         scan_values(self.step(step), step, self.grid.dims)
+    }
+}
+
+/// Copies the voxels `[lo, lo + dims)` of one step's buffer (`grid` voxels, x fastest) into
+/// `out`, clamping indices outside the grid to its edge.
+pub fn read_clamped(src: &[f32], grid: [usize; 3], lo: [i64; 3], dims: [usize; 3], out: &mut [f32]) {
+    debug_assert_eq!(out.len(), dims.iter().product::<usize>());
+    let [nx, ny, nz] = grid;
+    let clamp = |v: i64, n: usize| v.clamp(0, n as i64 - 1) as usize;
+    let mut o = 0;
+    for k in 0..dims[2] {
+        let z = clamp(lo[2] + k as i64, nz);
+        for j in 0..dims[1] {
+            let y = clamp(lo[1] + j as i64, ny);
+            let row = &src[(z * ny + y) * nx..(z * ny + y + 1) * nx];
+            // Interior run copied at once; clamped ends element by element.
+            let x_first = lo[0];
+            let dst = &mut out[o..o + dims[0]];
+            let inner_lo = (0i64.max(-x_first)) as usize;
+            let inner_hi = ((nx as i64 - x_first).clamp(0, dims[0] as i64)) as usize;
+            if inner_lo < inner_hi {
+                let s = (x_first + inner_lo as i64) as usize;
+                dst[inner_lo..inner_hi].copy_from_slice(&row[s..s + inner_hi - inner_lo]);
+            }
+            for (i, d) in dst.iter_mut().enumerate() {
+                if i < inner_lo || i >= inner_hi {
+                    *d = row[clamp(x_first + i as i64, nx)];
+                }
+            }
+            o += dims[0];
+        }
+    }
+}
+
+/// One step held in memory, borrowed: the source a store writer extracts bricks from.
+pub struct StepView<'a> {
+    pub grid: &'a Grid,
+    pub step: usize,
+    pub data: &'a [f32],
+}
+
+impl StepSource for StepView<'_> {
+    fn grid(&self) -> &Grid {
+        self.grid
+    }
+
+    fn steps(&self) -> usize {
+        self.step + 1
+    }
+
+    fn read_clamped(&self, step: usize, lo: [i64; 3], dims: [usize; 3], out: &mut [f32]) -> Result<()> {
+        debug_assert_eq!(step, self.step);
+        read_clamped(self.data, self.grid.dims, lo, dims, out);
+        Ok(())
     }
 }
 

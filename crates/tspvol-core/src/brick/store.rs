@@ -1,0 +1,509 @@
+//! The on-disk store: a Zarr v3 group that holds the padded bricks (one chunk per leaf brick
+//! per step, zstd-compressed, crc32c-checked), the octree and statistics tables, and versioned
+//! metadata. Any Zarr v3 reader can read it (zarr-python reads it exactly; `docs/store.md` shows
+//! how to put the field back together).
+//!
+//! Layout, under the group's root:
+//! - `bricks`: float32 `[leaves, T, B + 3, B + 3, B + 3]` (z, y, x last), chunk
+//!   `[1, 1, B + 3, B + 3, B + 3]`. Element `[l, t, k, j, i]` is voxel
+//!   `(x0 - 1 + i, y0 - 1 + j, z0 - 1 + k)` of step t, for leaf l's own box `[x0, x1) ...` (ghosts
+//!   beyond the grid repeat its edge); entries past a short brick's padded extent are 0.
+//! - `nodes`: int64 `[N, 9]`: node, parent, leaf index (-1 for inner nodes), x0, x1, y0, y1, z0, z1.
+//! - `spans`: int64 `[2T - 1, 2]`: a, b of each time span in preorder.
+//! - `stats`: float64 `[N, 2T - 1, 5]`: mean, spatial error, temporal error, min, max.
+//! - `padded_range`: float32 `[leaves, T, 2]`: value range of each padded brick.
+//! - the group's attribute `tspvol`: format, version, shape, spacing, origin, brick, metric,
+//!   dtype, value range, source, and `complete: true`, written last.
+//!
+//! Building writes all bricks step by step (`StoreWriter::write_step`, one step in memory at a
+//! time), then computes the statistics by reading each leaf's bricks back, parallel over leaves.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use rayon::prelude::*;
+use serde_json::{json, Value};
+use zarrs::array::{data_type, Array, ArrayBuilder};
+use zarrs::filesystem::FilesystemStore;
+
+use super::{Brick, BrickSource, GHOST_HI, GHOST_LO};
+use crate::error::{Error, Result};
+use crate::tsp::build::{build_from_bricks, BuildOptions, Progress};
+use crate::tsp::{Metric, Octree, SpanStats, TimeTree, Tree};
+use crate::volume::series::scan_values;
+use crate::volume::{Grid, StepView};
+
+pub const FORMAT: &str = "tspvol";
+pub const FORMAT_VERSION: u64 = 1;
+
+fn store_err(path: &Path, what: impl std::fmt::Display, err: impl std::fmt::Display) -> Error {
+    Error::Store(format!("{}: {what}: {err}", path.display()))
+}
+
+fn open_fs(path: &Path) -> Result<Arc<FilesystemStore>> {
+    FilesystemStore::new(path).map(Arc::new).map_err(|e| store_err(path, "cannot open the store", e))
+}
+
+/// Side of a brick chunk: the largest padded brick.
+fn chunk_side(brick: usize) -> usize {
+    brick + GHOST_LO + GHOST_HI
+}
+
+/// Writes a store step by step.
+pub struct StoreWriter {
+    path: PathBuf,
+    fs: Arc<FilesystemStore>,
+    bricks: Array<FilesystemStore>,
+    grid: Grid,
+    steps: usize,
+    options: BuildOptions,
+    octree: Octree,
+    written: Vec<bool>,
+    value_range: [f32; 2],
+}
+
+impl StoreWriter {
+    /// Starts a store in the empty or missing directory `path`.
+    pub fn create(path: &Path, grid: Grid, steps: usize, options: BuildOptions) -> Result<StoreWriter> {
+        if steps == 0 {
+            return Err(Error::Shape("the series has no time steps (T = 0)".into()));
+        }
+        let octree = Octree::build(grid.dims, options.brick)?;
+        std::fs::create_dir_all(path).map_err(|e| store_err(path, "cannot create the store directory", e))?;
+        let fs = open_fs(path)?;
+        let side = chunk_side(options.brick) as u64;
+        let leaves = octree.leaves.len() as u64;
+        let bricks = ArrayBuilder::new(
+            vec![leaves, steps as u64, side, side, side],
+            vec![1, 1, side, side, side],
+            data_type::float32(),
+            0.0f32,
+        )
+        .bytes_to_bytes_codecs(vec![
+            Arc::new(zarrs::array::codec::ZstdCodec::new(3, false)),
+            Arc::new(zarrs::array::codec::Crc32cCodec::new()),
+        ])
+        .dimension_names(["leaf", "t", "z", "y", "x"].into())
+        .build(fs.clone(), "/bricks")
+        .map_err(|e| store_err(path, "cannot create the bricks array", e))?;
+        bricks.store_metadata().map_err(|e| store_err(path, "cannot write the bricks metadata", e))?;
+        Ok(StoreWriter {
+            path: path.to_path_buf(),
+            fs,
+            bricks,
+            grid,
+            steps,
+            options,
+            octree,
+            written: vec![false; steps],
+            value_range: [f32::INFINITY, f32::NEG_INFINITY],
+        })
+    }
+
+    pub fn grid(&self) -> &Grid {
+        &self.grid
+    }
+
+    /// Writes every brick of step `t` from the step's voxels (`nz * ny * nx`, x fastest).
+    pub fn write_step(&mut self, t: usize, values: &[f32]) -> Result<()> {
+        if t >= self.steps {
+            return Err(Error::StepOutOfRange { step: t as i64, steps: self.steps });
+        }
+        if values.len() != self.grid.voxels() {
+            return Err(Error::Shape(format!(
+                "step {t} holds {} values, the grid {:?} (x, y, z) needs {}",
+                values.len(),
+                self.grid.dims,
+                self.grid.voxels()
+            )));
+        }
+        let [lo, hi] = scan_values(values, t, self.grid.dims)?;
+        let view = StepView { grid: &self.grid, step: t, data: values };
+        let side = chunk_side(self.options.brick);
+        let octree = &self.octree;
+        let bricks = &self.bricks;
+        let path = &self.path;
+        octree.leaves.par_iter().enumerate().try_for_each(|(leaf, &id)| {
+            let node = &octree.nodes[id as usize];
+            let brick = Brick::read(&view, t, node.lo, node.hi)?;
+            let mut chunk = vec![0.0f32; side * side * side];
+            let [px, py, pz] = brick.dims;
+            for k in 0..pz {
+                for j in 0..py {
+                    let src = (k * py + j) * px;
+                    let dst = (k * side + j) * side;
+                    chunk[dst..dst + px].copy_from_slice(&brick.data[src..src + px]);
+                }
+            }
+            bricks
+                .store_chunk(&[leaf as u64, t as u64, 0, 0, 0], chunk)
+                .map_err(|e| store_err(path, format!("cannot write the brick of leaf {leaf} at step {t}"), e))
+        })?;
+        self.value_range = [self.value_range[0].min(lo), self.value_range[1].max(hi)];
+        self.written[t] = true;
+        Ok(())
+    }
+
+    /// Computes the statistics from the written bricks, writes the tables and, last, the
+    /// metadata that marks the store complete. `attributes` are merged into the metadata.
+    pub fn finish(self, attributes: Value, progress: Progress) -> Result<(Tree, StoreSource)> {
+        if let Some(t) = self.written.iter().position(|w| !w) {
+            return Err(Error::Store(format!("{}: step {t} was never written", self.path.display())));
+        }
+        let source = StoreSource {
+            path: self.path.clone(),
+            bricks: self.bricks,
+            grid: self.grid.clone(),
+            steps: self.steps,
+            side: chunk_side(self.options.brick),
+        };
+        let tree = build_from_bricks(&source, self.value_range, self.options, progress)?;
+        write_tables(&self.path, &self.fs, &tree)?;
+        let mut meta = json!({
+            "format": FORMAT,
+            "format_version": FORMAT_VERSION,
+            "shape": [tree.steps, tree.grid.dims[2], tree.grid.dims[1], tree.grid.dims[0]],
+            "spacing": tree.grid.spacing,
+            "origin": tree.grid.origin,
+            "brick": tree.brick,
+            "metric": tree.metric.name(),
+            "value_range": tree.value_range,
+            "layout": "bricks[leaf, t, k, j, i] = voxel (x0 - 1 + i, y0 - 1 + j, z0 - 1 + k) of step t, \
+                       with leaf = nodes[n, 2] and [x0, x1) ... = nodes[n, 3:9] for leaf nodes; see docs/store.md",
+        });
+        if let (Some(m), Value::Object(extra)) = (meta.as_object_mut(), attributes) {
+            for (k, v) in extra {
+                m.entry(k).or_insert(v);
+            }
+            m.insert("complete".into(), Value::Bool(true));
+        }
+        let mut group = zarrs::group::GroupBuilder::new()
+            .build(self.fs.clone(), "/")
+            .map_err(|e| store_err(&self.path, "cannot create the root group", e))?;
+        group.attributes_mut().insert("tspvol".into(), meta);
+        group.store_metadata().map_err(|e| store_err(&self.path, "cannot write the store metadata", e))?;
+        Ok((tree, source))
+    }
+}
+
+fn write_tables(path: &Path, fs: &Arc<FilesystemStore>, tree: &Tree) -> Result<()> {
+    let spans = tree.time.len();
+    let nodes: Vec<i64> = tree
+        .octree
+        .nodes
+        .iter()
+        .enumerate()
+        .flat_map(|(id, n)| {
+            [id as i64, n.parent as i64, n.leaf as i64, n.lo[0] as i64, n.hi[0] as i64, n.lo[1] as i64, n.hi[1] as i64, n.lo[2] as i64, n.hi[2] as i64]
+        })
+        .collect();
+    let span_table: Vec<i64> = tree.time.spans().iter().flat_map(|s| [s.a as i64, s.b as i64]).collect();
+    let stats: Vec<f64> =
+        tree.stats.iter().flat_map(|s| [s.mean, s.spatial_error, s.temporal_error, s.min, s.max]).collect();
+    let ranges: Vec<f32> = tree.padded_range.iter().flatten().copied().collect();
+    let n = tree.octree.nodes.len() as u64;
+    let leaves = tree.octree.leaves.len() as u64;
+    write_table(path, fs, "/nodes", vec![n, 9], nodes, &["node", "column"])?;
+    write_table(path, fs, "/spans", vec![spans as u64, 2], span_table, &["span", "column"])?;
+    write_table(path, fs, "/stats", vec![n, spans as u64, 5], stats, &["node", "span", "column"])?;
+    write_table(path, fs, "/padded_range", vec![leaves, tree.steps as u64, 2], ranges, &["leaf", "t", "column"])
+}
+
+trait TableElement: zarrs::array::Element + Copy + Default + Send + Sync + Into<zarrs::array::builder::ArrayBuilderFillValue> + 'static {
+    fn data_type() -> zarrs::array::DataType;
+}
+impl TableElement for i64 {
+    fn data_type() -> zarrs::array::DataType {
+        data_type::int64()
+    }
+}
+impl TableElement for f64 {
+    fn data_type() -> zarrs::array::DataType {
+        data_type::float64()
+    }
+}
+impl TableElement for f32 {
+    fn data_type() -> zarrs::array::DataType {
+        data_type::float32()
+    }
+}
+
+/// A small array stored as one checksummed chunk.
+fn write_table<T: TableElement>(path: &Path, fs: &Arc<FilesystemStore>, name: &str, shape: Vec<u64>, values: Vec<T>, dims: &[&str]) -> Result<()>
+where
+    Vec<T>: zarrs::array::IntoArrayBytes<'static>,
+{
+    let array = ArrayBuilder::new(shape.clone(), shape.iter().map(|&s| s.max(1)).collect::<Vec<_>>(), T::data_type(), T::default())
+        .bytes_to_bytes_codecs(vec![
+            Arc::new(zarrs::array::codec::ZstdCodec::new(3, false)),
+            Arc::new(zarrs::array::codec::Crc32cCodec::new()),
+        ])
+        .dimension_names(dims.to_vec().into())
+        .build(fs.clone(), name)
+        .map_err(|e| store_err(path, format!("cannot create {name}"), e))?;
+    array.store_metadata().map_err(|e| store_err(path, format!("cannot write {name} metadata"), e))?;
+    array
+        .store_chunk(&vec![0; shape.len()], values)
+        .map_err(|e| store_err(path, format!("cannot write {name}"), e))
+}
+
+/// Bricks read from a store, one chunk per (leaf, step).
+pub struct StoreSource {
+    path: PathBuf,
+    bricks: Array<FilesystemStore>,
+    grid: Grid,
+    steps: usize,
+    side: usize,
+}
+
+impl StoreSource {
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+}
+
+impl BrickSource for StoreSource {
+    fn grid(&self) -> &Grid {
+        &self.grid
+    }
+
+    fn steps(&self) -> usize {
+        self.steps
+    }
+
+    fn brick(&self, leaf: usize, lo: [usize; 3], hi: [usize; 3], step: usize) -> Result<(Brick, usize)> {
+        let idx = [leaf as u64, step as u64, 0, 0, 0];
+        let where_ = || format!("the brick of leaf {leaf} at step {step} (chunk bricks/c/{leaf}/{step}/0/0/0)");
+        let encoded = self
+            .bricks
+            .retrieve_encoded_chunk(&idx)
+            .map_err(|e| store_err(&self.path, format!("cannot read {}", where_()), e))?;
+        let Some(encoded) = encoded else {
+            return Err(Error::Store(format!("{}: {} is missing", self.path.display(), where_())));
+        };
+        let bytes_read = encoded.len();
+        let chunk: Vec<f32> = self
+            .bricks
+            .retrieve_chunk_if_exists(&idx)
+            .map_err(|e| store_err(&self.path, format!("{} is corrupted", where_()), e))?
+            .ok_or_else(|| Error::Store(format!("{}: {} is missing", self.path.display(), where_())))?;
+        let (base, dims) = Brick::padded(lo, hi);
+        let side = self.side;
+        let mut data = vec![0.0f32; dims.iter().product()];
+        for k in 0..dims[2] {
+            for j in 0..dims[1] {
+                let dst = (k * dims[1] + j) * dims[0];
+                let src = (k * side + j) * side;
+                data[dst..dst + dims[0]].copy_from_slice(&chunk[src..src + dims[0]]);
+            }
+        }
+        Ok((Brick { data, base: base.map(|b| b as i32), dims }, bytes_read))
+    }
+}
+
+fn read_table<T: TableElement>(path: &Path, fs: &Arc<FilesystemStore>, name: &str, shape: &[u64]) -> Result<Vec<T>>
+where
+    Vec<T>: zarrs::array::FromArrayBytes,
+{
+    let array = Array::open(fs.clone(), name).map_err(|e| store_err(path, format!("cannot open {name}"), e))?;
+    if array.shape() != shape {
+        return Err(Error::Store(format!(
+            "{}: {name} has shape {:?}, the metadata implies {shape:?}",
+            path.display(),
+            array.shape()
+        )));
+    }
+    array
+        .retrieve_chunk_if_exists::<Vec<T>>(&vec![0; shape.len()])
+        .map_err(|e| store_err(path, format!("{name} is corrupted"), e))?
+        .ok_or_else(|| Error::Store(format!("{}: {name} is missing its data", path.display())))
+}
+
+fn field<'a>(meta: &'a Value, path: &Path, key: &str) -> Result<&'a Value> {
+    meta.get(key).ok_or_else(|| Error::Store(format!("{}: the metadata has no {key:?}", path.display())))
+}
+
+fn numbers<const N: usize>(meta: &Value, path: &Path, key: &str) -> Result<[f64; N]> {
+    let v = field(meta, path, key)?;
+    let list = v.as_array().filter(|a| a.len() == N && a.iter().all(|x| x.is_number()));
+    let list = list.ok_or_else(|| Error::Store(format!("{}: metadata {key:?} must be {N} numbers, got {v}", path.display())))?;
+    Ok(std::array::from_fn(|i| list[i].as_f64().expect("checked numbers")))
+}
+
+/// Opens a complete store: its tree and its bricks. The metadata and tables are checked
+/// against each other; bricks are checked (checksum) when read.
+pub fn open(path: &Path) -> Result<(Tree, StoreSource, Value)> {
+    if !path.join("zarr.json").exists() {
+        if path.exists() {
+            return Err(Error::Store(format!(
+                "{}: not a complete tspvol store (no zarr.json: an interrupted build leaves none)",
+                path.display()
+            )));
+        }
+        return Err(Error::NotFound(format!("no tspvol store at {}", path.display())));
+    }
+    let fs = open_fs(path)?;
+    let group = zarrs::group::Group::open(fs.clone(), "/").map_err(|e| store_err(path, "cannot read zarr.json", e))?;
+    let meta = group
+        .attributes()
+        .get("tspvol")
+        .cloned()
+        .ok_or_else(|| Error::Store(format!("{}: zarr.json has no \"tspvol\" attributes: not a tspvol store", path.display())))?;
+    if meta.get("format").and_then(Value::as_str) != Some(FORMAT) {
+        return Err(Error::Store(format!("{}: metadata \"format\" is not {FORMAT:?}", path.display())));
+    }
+    let version = field(&meta, path, "format_version")?.as_u64().unwrap_or(0);
+    if version != FORMAT_VERSION {
+        return Err(Error::Store(format!(
+            "{}: store format version {version}; this tspvol reads version {FORMAT_VERSION}",
+            path.display()
+        )));
+    }
+    if meta.get("complete").and_then(Value::as_bool) != Some(true) {
+        return Err(Error::Store(format!("{}: the store is not marked complete", path.display())));
+    }
+    let shape = numbers::<4>(&meta, path, "shape")?;
+    if shape.iter().any(|&s| s < 1.0 || s.fract() != 0.0) {
+        return Err(Error::Store(format!("{}: metadata \"shape\" {shape:?} is not a shape", path.display())));
+    }
+    let (steps, dims) = (shape[0] as usize, [shape[3] as usize, shape[2] as usize, shape[1] as usize]);
+    let grid = Grid::new(dims, numbers::<3>(&meta, path, "spacing")?, numbers::<3>(&meta, path, "origin")?)
+        .map_err(|e| Error::Store(format!("{}: metadata: {e}", path.display())))?;
+    let brick = field(&meta, path, "brick")?.as_u64().unwrap_or(0) as usize;
+    let metric = Metric::parse(field(&meta, path, "metric")?.as_str().unwrap_or(""))
+        .map_err(|e| Error::Store(format!("{}: metadata: {e}", path.display())))?;
+    let range = numbers::<2>(&meta, path, "value_range")?;
+    let octree = Octree::build(dims, brick).map_err(|e| Error::Store(format!("{}: metadata: {e}", path.display())))?;
+    let time = TimeTree::new(steps);
+    let (n, s, leaves) = (octree.nodes.len() as u64, time.len() as u64, octree.leaves.len() as u64);
+
+    let nodes: Vec<i64> = read_table(path, &fs, "/nodes", &[n, 9])?;
+    for (id, node) in octree.nodes.iter().enumerate() {
+        let row = &nodes[id * 9..id * 9 + 9];
+        let want = [id as i64, node.parent as i64, node.leaf as i64, node.lo[0] as i64, node.hi[0] as i64, node.lo[1] as i64, node.hi[1] as i64, node.lo[2] as i64, node.hi[2] as i64];
+        if row != want {
+            return Err(Error::Store(format!(
+                "{}: nodes row {id} is {row:?}, the grid and brick in the metadata give {want:?}",
+                path.display()
+            )));
+        }
+    }
+    let spans: Vec<i64> = read_table(path, &fs, "/spans", &[s, 2])?;
+    for (i, span) in time.spans().iter().enumerate() {
+        if spans[2 * i..2 * i + 2] != [span.a as i64, span.b as i64] {
+            return Err(Error::Store(format!("{}: spans row {i} does not match {steps} steps", path.display())));
+        }
+    }
+    let stats: Vec<f64> = read_table(path, &fs, "/stats", &[n, s, 5])?;
+    let ranges: Vec<f32> = read_table(path, &fs, "/padded_range", &[leaves, steps as u64, 2])?;
+    let bricks = Array::open(fs.clone(), "/bricks").map_err(|e| store_err(path, "cannot open bricks", e))?;
+    let side = chunk_side(brick) as u64;
+    if bricks.shape() != [leaves, steps as u64, side, side, side] {
+        return Err(Error::Store(format!(
+            "{}: bricks has shape {:?}, the metadata implies {:?}",
+            path.display(),
+            bricks.shape(),
+            [leaves, steps as u64, side, side, side]
+        )));
+    }
+    let tree = Tree {
+        grid: grid.clone(),
+        steps,
+        brick,
+        metric,
+        octree,
+        time,
+        stats: stats
+            .chunks_exact(5)
+            .map(|c| SpanStats { mean: c[0], spatial_error: c[1], temporal_error: c[2], min: c[3], max: c[4] })
+            .collect(),
+        padded_range: ranges.chunks_exact(2).map(|c| [c[0], c[1]]).collect(),
+        value_range: [range[0] as f32, range[1] as f32],
+    };
+    let source = StoreSource { path: path.to_path_buf(), bricks, grid, steps, side: side as usize };
+    Ok((tree, source, meta))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::brick::StepBricks;
+    use crate::tsp::build::build;
+    use crate::volume::{MemorySeries, StepSource};
+
+    fn series() -> Arc<MemorySeries> {
+        let dims = [21, 10, 9];
+        let steps = 4;
+        let data = (0..steps * dims.iter().product::<usize>())
+            .map(|i| 1.0 + ((i * 7919) % 113) as f32 * 0.01 + (i / 500) as f32 * 0.1)
+            .collect();
+        Arc::new(MemorySeries::new(Grid::new(dims, [1.0, 2.0, 0.5], [0.0; 3]).unwrap(), steps, data).unwrap())
+    }
+
+    fn temp(name: &str) -> PathBuf {
+        let p = std::env::temp_dir().join(format!("tspvol-store-test-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&p);
+        p
+    }
+
+    fn write(path: &Path, s: &MemorySeries, options: BuildOptions) -> (Tree, StoreSource) {
+        let mut w = StoreWriter::create(path, s.grid().clone(), s.steps(), options).unwrap();
+        for t in 0..s.steps() {
+            w.write_step(t, s.step(t)).unwrap();
+        }
+        w.finish(json!({"source": "test"}), &|_, _| {}).unwrap()
+    }
+
+    #[test]
+    fn a_store_round_trips_statistics_and_bricks_exactly() {
+        let s = series();
+        let options = BuildOptions { brick: 8, metric: Metric::Cov };
+        let path = temp("round-trip");
+        let (written, _) = write(&path, &s, options);
+        let memory = build(s.as_ref(), options, &|_, _| {}).unwrap();
+        let (opened, source, meta) = open(&path).unwrap();
+        assert_eq!(meta["source"], "test");
+        for tree in [&written, &opened] {
+            assert_eq!(tree.stats, memory.stats);
+            assert_eq!(tree.padded_range, memory.padded_range);
+            assert_eq!(tree.value_range, memory.value_range);
+        }
+        let from_memory = StepBricks(s.clone());
+        for (leaf, &id) in memory.octree.leaves.iter().enumerate() {
+            let n = &memory.octree.nodes[id as usize];
+            for t in 0..s.steps() {
+                let (a, bytes) = source.brick(leaf, n.lo, n.hi, t).unwrap();
+                let (b, _) = from_memory.brick(leaf, n.lo, n.hi, t).unwrap();
+                assert_eq!((a.data, a.base, a.dims), (b.data, b.base, b.dims));
+                assert!(bytes > 0);
+            }
+        }
+        std::fs::remove_dir_all(&path).unwrap();
+    }
+
+    #[test]
+    fn missing_and_corrupted_chunks_and_incomplete_stores_are_named() {
+        let s = series();
+        let path = temp("damage");
+        let (tree, source) = write(&path, &s, BuildOptions { brick: 8, metric: Metric::Range });
+        let n = &tree.octree.nodes[tree.octree.leaves[1] as usize];
+        let chunk = path.join("bricks/c/1/2/0/0/0");
+        let mut bytes = std::fs::read(&chunk).unwrap();
+        let mid = bytes.len() / 2;
+        bytes[mid] ^= 0xff;
+        std::fs::write(&chunk, &bytes).unwrap();
+        let err = source.brick(1, n.lo, n.hi, 2).unwrap_err().to_string();
+        assert!(err.contains("leaf 1 at step 2") && err.contains("corrupted"), "{err}");
+        std::fs::remove_file(&chunk).unwrap();
+        let err = source.brick(1, n.lo, n.hi, 2).unwrap_err().to_string();
+        assert!(err.contains("missing"), "{err}");
+        std::fs::remove_file(path.join("stats/c/0/0/0")).unwrap();
+        let err = open(&path).err().expect("a store without stats").to_string();
+        assert!(err.contains("/stats"), "{err}");
+        std::fs::remove_file(path.join("zarr.json")).unwrap();
+        let err = open(&path).err().expect("a store without metadata").to_string();
+        assert!(err.contains("not a complete tspvol store"), "{err}");
+        std::fs::remove_dir_all(&path).unwrap();
+        assert!(matches!(open(&path), Err(Error::NotFound(_))));
+    }
+}

@@ -2,13 +2,17 @@
 
 from __future__ import annotations
 
+import json
 import numbers
+import os
+import shutil
+import time
 from typing import Any
 
 import numpy as np
 
 from . import _core
-from .errors import InputTypeError, ShapeError, StoreError
+from .errors import InputTypeError, ParameterError, ShapeError, StoreError, StoreNotFoundError
 
 __all__ = ["Tree", "build", "open"]
 
@@ -66,8 +70,52 @@ class Tree:
     Made by :func:`build`; rendered with :class:`tspvol.Renderer`.
     """
 
-    def __init__(self, core: _core.CoreTree):
+    def __init__(self, core: _core.CoreTree, path: str | None = None, metadata: dict | None = None, array: np.ndarray | None = None):
         self._core = core
+        self._path = path
+        self._metadata = metadata or {}
+        self._array = array
+
+    @property
+    def path(self) -> str | None:
+        """The store the tree was opened from or written to (None when in memory)."""
+        return self._path
+
+    @property
+    def metadata(self) -> dict:
+        """The store's metadata (format version, shape, source, ...); empty when in memory."""
+        return dict(self._metadata)
+
+    @property
+    def times(self) -> np.ndarray | None:
+        """Physical time of each step, when the source had it."""
+        t = self._metadata.get("times")
+        return None if t is None else np.asarray(t, dtype=np.float64)
+
+    def read_step(self, t: int) -> np.ndarray:
+        """The float32 voxels of step t as ``(nz, ny, nx)``, read through the tree's bricks."""
+        return self._core.read_step(_step(t))
+
+    def to_dask(self):
+        """The series as a lazy ``(T, nz, ny, nx)`` float32 dask array, one block per brick and
+        step (from the store's bricks, or the in-memory array)."""
+        import dask.array as da
+
+        if self._path is None:
+            source = self._array if self._array is not None else np.stack([self.read_step(t) for t in range(self.steps)])
+            return da.from_array(source, chunks=(1,) + (self.brick,) * 3)
+        import zarr
+
+        bricks = da.from_zarr(zarr.open_array(os.path.join(self._path, "bricks"), mode="r"))
+        nodes = self.nodes()
+        leaves = np.flatnonzero(nodes["leaf"])
+        b = self.brick
+        blocks: dict[tuple[int, int, int], Any] = {}
+        for leaf, n in enumerate(leaves):
+            x0, x1, y0, y1, z0, z1 = (int(nodes[k][n]) for k in ("x0", "x1", "y0", "y1", "z0", "z1"))
+            blocks[(z0 // b, y0 // b, x0 // b)] = bricks[leaf, :, 1:1 + z1 - z0, 1:1 + y1 - y0, 1:1 + x1 - x0]
+        kz, ky, kx = (max(k[i] for k in blocks) + 1 for i in range(3))
+        return da.block([[[blocks[(z, y, x)] for x in range(kx)] for y in range(ky)] for z in range(kz)])
 
     @property
     def shape(self) -> tuple[int, int, int, int]:
@@ -177,9 +225,13 @@ def _tolerance(value: Any, what: str) -> float:
     return float(value)
 
 
+def _is_reader(data: Any) -> bool:
+    return hasattr(data, "read_step") and hasattr(data, "shape")
+
+
 def build(
     data: Any,
-    path: str | None = None,
+    path: str | os.PathLike | None = None,
     *,
     brick: int = 32,
     metric: str = "range",
@@ -187,42 +239,158 @@ def build(
     origin: Any = None,
     progress: bool = True,
 ) -> Tree:
-    """Builds a TSP tree from a ``(T, nz, ny, nx)`` array of any integer or float dtype.
+    """Builds a TSP tree from a ``(T, nz, ny, nx)`` array of any integer or float dtype, or
+    from a reader (``tspvol.readers.open_reader``) that yields one step at a time.
 
     Values are computed in float32, statistics in float64. ``brick`` is the largest leaf
     extent per axis (a power of two from 8 to 128), ``metric`` is ``"range"`` (errors as a
     fraction of the data range; the default) or ``"cov"`` (the paper's coefficient of
     variation). ``spacing`` and ``origin`` place voxel (i, j, k) at ``origin + (i, j, k) *
-    spacing`` in world units.
+    spacing`` in world units (a reader's own spacing and origin are used when not given).
+
+    With ``path``, the tree and its bricks are written to a store there (Zarr v3; see
+    ``docs/store.md``), reading the input one step at a time; the store appears at ``path``
+    only once complete, and a failed build leaves nothing behind.
     """
-    if path is not None:
-        raise StoreError("writing a tree to a store on disk is not available in this version; pass path=None")
     if isinstance(brick, bool) or not isinstance(brick, numbers.Integral):
         raise InputTypeError(f"brick must be an integer, got {brick!r}")
     if not 8 <= brick <= 128:
-        from .errors import ParameterError
-
         raise ParameterError(f"brick: must be a power of two from 8 to 128, got {brick}")
     if not isinstance(metric, str):
         raise InputTypeError(f"metric must be a string, got {metric!r}")
-    series = _as_series(data)
+    if metric not in ("range", "cov"):
+        raise ParameterError(f'metric: unknown metric {metric!r}; choose "range" or "cov"')
+    if _is_reader(data):
+        spacing = spacing if spacing is not None else getattr(data, "spacing", None)
+        origin = origin if origin is not None else getattr(data, "origin", None)
     spacing = (1.0, 1.0, 1.0) if spacing is None else _vector3(spacing, "spacing")
     origin = (0.0, 0.0, 0.0) if origin is None else _vector3(origin, "origin")
+    if path is not None:
+        return _build_store(data, os.fspath(path), brick, metric, spacing, origin, progress)
+    if _is_reader(data):
+        data = np.stack([np.asarray(data.read_step(t)) for t in range(data.shape[0])])
+    series = _as_series(data)
     bar, update = _progress_bar(progress, "building TSP tree")
     try:
         core = _core.CoreTree.build(series, int(brick), metric, spacing, origin, update)
     finally:
         if bar is not None:
             bar.close()
-    return Tree(core)
+    return Tree(core, array=series)
 
 
-def open(path: str) -> Tree:  # noqa: A001 - the public name DESIGN.md fixes
-    """Opens a tree stored on disk."""
-    import os
+class _ArraySteps:
+    """An array seen as a reader: one step at a time, so a memory map is read step by step."""
 
-    from .errors import StoreNotFoundError
+    def __init__(self, array: np.ndarray):
+        self.array = array
+        self.shape = tuple(array.shape)
+        self.dtype = array.dtype
+        self.description = f"array of shape {self.shape} and dtype {array.dtype}"
+        self.times = None
 
-    if not os.path.exists(path):
-        raise StoreNotFoundError(f"no tspvol store at {path!r}")
-    raise StoreError(f"{path!r}: reading stores is not available in this version")
+    def read_step(self, t: int) -> np.ndarray:
+        return self.array[t]
+
+
+def _series_shape(data: Any) -> tuple[Any, tuple[int, int, int, int]]:
+    if _is_reader(data):
+        shape = tuple(int(n) for n in data.shape)
+    else:
+        if isinstance(data, (str, bytes)):
+            raise InputTypeError("data must be a (T, nz, ny, nx) array or a reader; to read files use tspvol.readers.open_reader")
+        if not hasattr(data, "shape") or not hasattr(data, "dtype"):
+            data = np.asarray(data)
+        if np.dtype(data.dtype).kind not in "iuf":
+            raise InputTypeError(f"data must hold integers or floats, got dtype {data.dtype}; convert it first")
+        data = _ArraySteps(data)
+        shape = data.shape
+    if len(shape) != 4:
+        raise ShapeError(f"data must be 4-D (T, nz, ny, nx), got shape {shape}")
+    if 0 in shape:
+        raise ShapeError(f"data has an empty axis: shape {shape} (T, nz, ny, nx)")
+    return data, shape  # type: ignore[return-value]
+
+
+def _is_store(path: str) -> bool:
+    try:
+        with builtins_open(os.path.join(path, "zarr.json")) as f:
+            return "tspvol" in json.load(f).get("attributes", {})
+    except (OSError, ValueError):
+        return False
+
+
+def _build_store(data, path, brick, metric, spacing, origin, progress) -> Tree:
+    reader, shape = _series_shape(data)
+    if os.path.exists(path) and not _is_store(path) and (not os.path.isdir(path) or os.listdir(path)):
+        raise ParameterError(f"{path!r} exists and is not a tspvol store; not overwriting it")
+    parent = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(parent):
+        raise StoreNotFoundError(f"cannot write {path!r}: the folder {parent!r} does not exist")
+    # Builds killed earlier (kill -9) leave their partial folders; they are never valid stores.
+    base = os.path.basename(os.path.abspath(path))
+    for name in os.listdir(parent):
+        if name.startswith(base + ".partial-"):
+            shutil.rmtree(os.path.join(parent, name), ignore_errors=True)
+    partial = os.path.join(parent, f"{base}.partial-{os.getpid()}")
+    bar, update = _progress_bar(progress, "writing store")
+    if bar is not None:
+        bar.unit = "step"
+    try:
+        writer = _core.CoreStoreWriter(partial, shape, int(brick), metric, spacing, origin)
+        for t in range(shape[0]):
+            step = np.ascontiguousarray(reader.read_step(t), dtype=np.float32)
+            writer.write_step(t, step)
+            if update is not None:
+                update(t + 1, shape[0])
+        if bar is not None:
+            bar.close()
+        bar, update = _progress_bar(progress, "computing statistics")
+        attributes = {
+            "dtype": str(np.dtype(getattr(reader, "dtype", np.float32))),
+            "source": getattr(reader, "description", type(data).__name__),
+            "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+            "tspvol_version": _version(),
+        }
+        times = getattr(reader, "times", None)
+        if times is not None:
+            attributes["times"] = [float(v) for v in np.asarray(times)]
+        core = writer.finish(json.dumps(attributes), update)
+        _replace(partial, path)
+    except BaseException:
+        # Ctrl-C, a bad step, a full disk: nothing half-written stays behind.
+        shutil.rmtree(partial, ignore_errors=True)
+        raise
+    finally:
+        if bar is not None:
+            bar.close()
+    return open(path)
+
+
+def _replace(partial: str, path: str) -> None:
+    """Moves the finished store into place; an old store there is removed only afterwards."""
+    old = None
+    if os.path.exists(path):
+        old = f"{path}.old-{os.getpid()}"
+        os.rename(path, old)
+    os.rename(partial, path)
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
+
+
+def _version() -> str:
+    from . import __version__
+
+    return __version__
+
+
+builtins_open = open
+
+
+def open(path: str | os.PathLike) -> Tree:  # noqa: A001 - the public name DESIGN.md fixes
+    """Opens a tree stored on disk by ``build(data, path)``."""
+    if not isinstance(path, (str, os.PathLike)):
+        raise InputTypeError(f"path must be a string or os.PathLike, got {type(path).__name__}")
+    path = os.fspath(path)
+    core, meta = _core.CoreTree.open(path)
+    return Tree(core, path=path, metadata=json.loads(meta))

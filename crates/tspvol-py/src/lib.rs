@@ -5,14 +5,16 @@ mod errors;
 
 use std::sync::Arc;
 
-use numpy::{IntoPyArray, PyArrayMethods, PyReadonlyArray2, PyReadonlyArray4, PyUntypedArrayMethods};
+use numpy::{IntoPyArray, PyArrayMethods, PyReadonlyArray2, PyReadonlyArray3, PyReadonlyArray4, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 use tspvol_core::render::{Camera, Frame, Projection, RenderSettings, Renderer, Scale, Shading, TransferFunction};
 use tspvol_core::tsp::build::{build, BuildOptions};
 use tspvol_core::tsp::{Metric, Tree, ViewOrder};
-use tspvol_core::volume::{Grid, MemorySeries, StepSource};
+use tspvol_core::brick::store::{self, StoreWriter};
+use tspvol_core::brick::{BrickSource, StepBricks};
+use tspvol_core::volume::{Grid, MemorySeries};
 
 use errors::to_py;
 
@@ -20,7 +22,7 @@ use errors::to_py;
 #[pyclass(frozen, module = "tspvol._core")]
 struct CoreTree {
     tree: Arc<Tree>,
-    source: Arc<dyn StepSource>,
+    source: Arc<dyn BrickSource>,
 }
 
 fn progress_every(total: usize) -> usize {
@@ -61,7 +63,31 @@ impl CoreTree {
                 Ok((tree, series))
             })
             .map_err(to_py)?;
-        Ok(CoreTree { tree: Arc::new(tree), source: Arc::new(series) })
+        Ok(CoreTree { tree: Arc::new(tree), source: Arc::new(StepBricks(Arc::new(series))) })
+    }
+
+    /// Opens a store; returns the tree and the store's metadata as JSON text.
+    #[staticmethod]
+    fn open(py: Python<'_>, path: std::path::PathBuf) -> PyResult<(CoreTree, String)> {
+        let (tree, source, meta) = py.detach(|| store::open(&path)).map_err(to_py)?;
+        Ok((CoreTree { tree: Arc::new(tree), source: Arc::new(source) }, meta.to_string()))
+    }
+
+    /// The voxels of step t, (nz, ny, nx) float32, read through the tree's brick source.
+    fn read_step<'py>(&self, py: Python<'py>, t: i64) -> PyResult<Bound<'py, PyAny>> {
+        let step = tspvol_core::tsp::traverse::check_step(&self.tree, t).map_err(to_py)?;
+        let whole = py.detach(|| self.source.whole_step(&self.tree.octree, step)).map_err(to_py)?;
+        let [nx, ny, nz] = self.tree.grid.dims;
+        let [px, py_, _] = whole.dims;
+        let g = tspvol_core::brick::GHOST_LO;
+        let mut out = Vec::with_capacity(nx * ny * nz);
+        for z in 0..nz {
+            for y in 0..ny {
+                let row = ((z + g) * py_ + y + g) * px + g;
+                out.extend_from_slice(&whole.data[row..row + nx]);
+            }
+        }
+        Ok(out.into_pyarray(py).reshape([nz, ny, nx])?.into_any())
     }
 
     /// (T, nz, ny, nx)
@@ -171,6 +197,61 @@ impl CoreTree {
     }
 }
 
+/// Writes a store step by step; `finish` computes the statistics and returns the tree.
+#[pyclass(module = "tspvol._core")]
+struct CoreStoreWriter {
+    writer: Option<StoreWriter>,
+}
+
+#[pymethods]
+impl CoreStoreWriter {
+    /// `shape` is (T, nz, ny, nx).
+    #[new]
+    fn new(path: std::path::PathBuf, shape: (usize, usize, usize, usize), brick: usize, metric: &str, spacing: [f64; 3], origin: [f64; 3]) -> PyResult<Self> {
+        let metric = Metric::parse(metric).map_err(to_py)?;
+        let grid = Grid::new([shape.3, shape.2, shape.1], spacing, origin).map_err(to_py)?;
+        let writer = StoreWriter::create(&path, grid, shape.0, BuildOptions { brick, metric }).map_err(to_py)?;
+        Ok(CoreStoreWriter { writer: Some(writer) })
+    }
+
+    /// Writes step t from a C-contiguous float32 (nz, ny, nx) array.
+    fn write_step(&mut self, py: Python<'_>, t: usize, values: PyReadonlyArray3<'_, f32>) -> PyResult<()> {
+        let writer = self.writer.as_mut().ok_or_else(|| pyo3::exceptions::PyRuntimeError::new_err("the store is finished"))?;
+        let shape = values.shape();
+        let [nx, ny, nz] = writer.grid().dims;
+        if shape != [nz, ny, nx] {
+            return Err(to_py(tspvol_core::Error::Shape(format!(
+                "step {t} has shape {shape:?}, the series has (nz, ny, nx) = ({nz}, {ny}, {nx})"
+            ))));
+        }
+        let data = values.as_slice().map_err(|e| pyo3::exceptions::PyValueError::new_err(e.to_string()))?;
+        py.detach(|| writer.write_step(t, data)).map_err(to_py)
+    }
+
+    /// Computes the statistics, writes the tables and the metadata (JSON object text merged in).
+    #[pyo3(signature = (attributes, progress=None))]
+    fn finish(&mut self, py: Python<'_>, attributes: &str, progress: Option<Py<PyAny>>) -> PyResult<CoreTree> {
+        let writer = self.writer.take().ok_or_else(|| pyo3::exceptions::PyRuntimeError::new_err("the store is finished"))?;
+        let attributes: serde_json::Value =
+            serde_json::from_str(attributes).map_err(|e| pyo3::exceptions::PyValueError::new_err(e.to_string()))?;
+        let (tree, source) = py
+            .detach(|| {
+                let report = |done: usize, total: usize| {
+                    if let Some(cb) = &progress {
+                        if done % progress_every(total) == 0 || done == total {
+                            Python::attach(|py| {
+                                let _ = cb.call1(py, (done, total));
+                            });
+                        }
+                    }
+                };
+                writer.finish(attributes, &report)
+            })
+            .map_err(to_py)?;
+        Ok(CoreTree { tree: Arc::new(tree), source: Arc::new(source) })
+    }
+}
+
 /// Camera as Python passes it: (position, look_at, up, fov, height).
 #[derive(FromPyObject)]
 struct CameraArgs([f64; 3], [f64; 3], [f64; 3], Option<f64>, Option<f64>);
@@ -239,7 +320,7 @@ fn frame_to_py<'py>(py: Python<'py>, frame: Frame) -> PyResult<(Bound<'py, PyAny
     let image = frame.image.into_pyarray(py).reshape([frame.height, frame.width, 4])?;
     let s = frame.stats;
     let d = PyDict::new(py);
-    for (k, v) in [("ms", s.ms), ("traverse_ms", s.traverse_ms), ("render_ms", s.render_ms), ("composite_ms", s.composite_ms)] {
+    for (k, v) in [("ms", s.ms), ("traverse_ms", s.traverse_ms), ("render_ms", s.render_ms), ("composite_ms", s.composite_ms), ("stall_ms", s.stall_ms)] {
         d.set_item(k, v)?;
     }
     for (k, v) in [
@@ -332,6 +413,7 @@ impl CoreRenderer {
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<CoreTree>()?;
     m.add_class::<CoreRenderer>()?;
+    m.add_class::<CoreStoreWriter>()?;
     m.add("DEFAULT_MEMORY_BUDGET", tspvol_core::render::renderer::DEFAULT_MEMORY_BUDGET)?;
     m.add("DEFAULT_TERMINATION", tspvol_core::render::renderer::DEFAULT_TERMINATION)?;
     Ok(())

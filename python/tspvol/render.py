@@ -102,7 +102,8 @@ class Renderer:
     string such as ``"512MB"``; None = ``DEFAULT_MEMORY_BUDGET``, 512 MiB). Rendering step t+1
     after step t reuses every cached partial image whose time span covers t+1. Changing a
     setting that alters pixels (camera, size, transfer function, step, shading) drops the
-    reusable images.
+    reusable images. ``prefetch`` (default: on for trees read from a store) reads the bricks of
+    the next and previous steps on a background thread while a frame is shown.
     """
 
     def __init__(
@@ -119,6 +120,7 @@ class Renderer:
         *,
         threads: int | None = None,
         termination: float = _core.DEFAULT_TERMINATION,
+        prefetch: bool | None = None,
     ):
         if not isinstance(tree, Tree):
             raise InputTypeError(f"tree must be a tspvol.Tree, got {type(tree).__name__}")
@@ -136,7 +138,11 @@ class Renderer:
             raise ParameterError(f"memory_budget of {budget} bytes is beyond any machine")
         if threads is not None and (isinstance(threads, bool) or not isinstance(threads, numbers.Integral) or threads < 1):
             raise ParameterError(f"threads must be a positive integer or None, got {threads!r}")
-        self._core = _core.CoreRenderer(tree._core, *self._settings(), budget, None if threads is None else int(threads))
+        if prefetch is None:
+            prefetch = tree.path is not None
+        self._core = _core.CoreRenderer(
+            tree._core, *self._settings(), budget, None if threads is None else int(threads), bool(prefetch)
+        )
 
     # -- settings ---------------------------------------------------------------------------
     @staticmethod
@@ -239,6 +245,22 @@ class Renderer:
     @shading.setter
     def shading(self, on: bool) -> None:
         self._apply(shading=bool(on))
+
+    @property
+    def prefetch(self) -> bool:
+        """Whether a background thread reads the bricks of the neighbouring steps (t + 1 and
+        t - 1 at the last frame's tolerances) while a frame is shown. On by default for trees
+        read from a store."""
+        return self._core.prefetch
+
+    @prefetch.setter
+    def prefetch(self, on: bool) -> None:
+        self._core.prefetch = bool(on)
+
+    @property
+    def bricks_prefetched(self) -> int:
+        """Bricks read ahead so far."""
+        return self._core.bricks_prefetched
 
     @property
     def threads(self) -> int:

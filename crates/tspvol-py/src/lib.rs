@@ -344,7 +344,7 @@ fn frame_to_py<'py>(py: Python<'py>, frame: Frame) -> PyResult<(Bound<'py, PyAny
 impl CoreRenderer {
     #[new]
     #[allow(clippy::too_many_arguments)]
-    #[pyo3(signature = (tree, width, height, camera, colors, range, scale, opacity, step, shading, termination, memory_budget, threads=None))]
+    #[pyo3(signature = (tree, width, height, camera, colors, range, scale, opacity, step, shading, termination, memory_budget, threads=None, prefetch=false))]
     fn new(
         tree: &CoreTree,
         width: usize,
@@ -359,10 +359,12 @@ impl CoreRenderer {
         termination: f64,
         memory_budget: usize,
         threads: Option<usize>,
+        prefetch: bool,
     ) -> PyResult<CoreRenderer> {
         let s = settings(width, height, camera, colors, range, scale, opacity, step, shading, termination)?;
-        let renderer =
+        let mut renderer =
             Renderer::new(tree.tree.clone(), tree.source.clone(), s, memory_budget, threads).map_err(to_py)?;
+        renderer.set_prefetch(prefetch);
         Ok(CoreRenderer { renderer })
     }
 
@@ -393,6 +395,22 @@ impl CoreRenderer {
     fn render_reference<'py>(&self, py: Python<'py>, t: i64) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyDict>)> {
         let frame = py.detach(|| self.renderer.render_reference(t)).map_err(to_py)?;
         frame_to_py(py, frame)
+    }
+
+    #[getter]
+    fn get_prefetch(&self) -> bool {
+        self.renderer.prefetch()
+    }
+
+    #[setter]
+    fn set_prefetch(&mut self, py: Python<'_>, on: bool) {
+        // Stopping joins the read-ahead thread, which may be reading a brick.
+        py.detach(|| self.renderer.set_prefetch(on))
+    }
+
+    #[getter]
+    fn bricks_prefetched(&self) -> u64 {
+        self.renderer.bricks_prefetched()
     }
 
     fn threads(&self) -> usize {

@@ -19,7 +19,7 @@ use crate::brick::cache::{ByteLru, Weigh};
 use crate::brick::{Brick, BrickSource};
 use crate::error::{Error, Result};
 use crate::tsp::traverse::{check_step, check_tolerance};
-use crate::tsp::{Item, Kind, Tree};
+use crate::tsp::{Item, Kind, Tree, ViewOrder};
 
 /// Every setting that changes pixels, validated together in `Renderer::new` and `set_settings`.
 #[derive(Clone, Debug, PartialEq)]
@@ -119,7 +119,7 @@ pub struct Frame {
 
 struct Prepared {
     view: View,
-    classifier: Classifier,
+    classifier: Arc<Classifier>,
     key: u64,
     dt: f32,
     termination: f32,
@@ -130,8 +130,85 @@ pub struct Renderer {
     source: Arc<dyn BrickSource>,
     settings: RenderSettings,
     prepared: Prepared,
-    cache: Mutex<ByteLru<CacheKey, Cached>>,
+    cache: Arc<Mutex<ByteLru<CacheKey, Cached>>>,
     pool: Option<rayon::ThreadPool>,
+    prefetcher: Option<Prefetcher>,
+}
+
+type SharedCache = Arc<Mutex<ByteLru<CacheKey, Cached>>>;
+
+fn lock(cache: &Mutex<ByteLru<CacheKey, Cached>>) -> std::sync::MutexGuard<'_, ByteLru<CacheKey, Cached>> {
+    // A panic while holding the lock leaves a consistent cache (every operation completes its
+    // accounting before returning), so a poisoned lock is safe to reuse.
+    cache.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// What the prefetcher should read: the bricks that DATA items at `steps` will need.
+struct PrefetchJob {
+    steps: Vec<usize>,
+    spatial_tol: f64,
+    temporal_tol: f64,
+    order: ViewOrder,
+    classifier: Arc<Classifier>,
+}
+
+/// A background thread that reads bricks into the shared cache ahead of the frames that will
+/// need them (Cox and Ellsworth's demand paging, with read-ahead). Only the newest job is
+/// worked on; the cache's budget bounds what it keeps, as for everything else.
+struct Prefetcher {
+    jobs: Option<std::sync::mpsc::Sender<PrefetchJob>>,
+    thread: Option<std::thread::JoinHandle<()>>,
+    loaded: Arc<AtomicU64>,
+}
+
+impl Prefetcher {
+    fn start(tree: Arc<Tree>, source: Arc<dyn BrickSource>, cache: SharedCache) -> Prefetcher {
+        let (tx, rx) = std::sync::mpsc::channel::<PrefetchJob>();
+        let loaded = Arc::new(AtomicU64::new(0));
+        let counter = loaded.clone();
+        let thread = std::thread::Builder::new()
+            .name("tspvol-prefetch".into())
+            .spawn(move || {
+                while let Ok(mut job) = rx.recv() {
+                    // Skip to the newest request: older ones are for steps already shown.
+                    while let Ok(newer) = rx.try_recv() {
+                        job = newer;
+                    }
+                    for &t in &job.steps {
+                        let Ok(items) = tree.select(t, job.spatial_tol, job.temporal_tol, job.order) else { continue };
+                        for item in items.iter().filter(|i| i.kind == Kind::Data) {
+                            let leaf = tree.octree.nodes[item.node as usize].leaf as usize;
+                            let [lo, hi] = tree.padded_range(leaf, item.a as usize);
+                            if job.classifier.transparent(lo, hi) {
+                                continue;
+                            }
+                            let key = CacheKey::Brick { leaf: leaf as u32, step: item.a };
+                            if lock(&cache).contains(&key) {
+                                continue;
+                            }
+                            let node = &tree.octree.nodes[item.node as usize];
+                            // A brick that fails to read is left for the frame that needs it,
+                            // which reports the error.
+                            if let Ok((brick, _)) = source.brick(leaf, node.lo, node.hi, item.a as usize) {
+                                lock(&cache).insert(key, Arc::new(Cached::Brick(brick)));
+                                counter.fetch_add(1, Ordering::Relaxed);
+                            }
+                        }
+                    }
+                }
+            })
+            .expect("a thread can be started");
+        Prefetcher { jobs: Some(tx), thread: Some(thread), loaded }
+    }
+}
+
+impl Drop for Prefetcher {
+    fn drop(&mut self) {
+        self.jobs.take(); // closes the channel; the thread ends after its current brick
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
 }
 
 fn prepare(tree: &Tree, s: &RenderSettings) -> Result<Prepared> {
@@ -143,7 +220,7 @@ fn prepare(tree: &Tree, s: &RenderSettings) -> Result<Prepared> {
     }
     let view = View::new(&s.camera, &tree.grid, s.width, s.height)?;
     let classifier = s.transfer.classifier(tree.value_range, s.step)?;
-    Ok(Prepared { view, classifier, key: s.key(), dt: s.step as f32, termination: s.termination as f32 })
+    Ok(Prepared { view, classifier: Arc::new(classifier), key: s.key(), dt: s.step as f32, termination: s.termination as f32 })
 }
 
 impl Renderer {
@@ -169,7 +246,8 @@ impl Renderer {
                     .map_err(|e| Error::parameter("renderer threads", e.to_string()))?,
             ),
         };
-        Ok(Renderer { tree, source, settings, prepared, cache: Mutex::new(ByteLru::new(memory_budget)), pool })
+        let cache = Arc::new(Mutex::new(ByteLru::new(memory_budget)));
+        Ok(Renderer { tree, source, settings, prepared, cache, pool, prefetcher: None })
     }
 
     pub fn tree(&self) -> &Arc<Tree> {
@@ -210,9 +288,28 @@ impl Renderer {
     }
 
     fn lock_cache(&self) -> std::sync::MutexGuard<'_, ByteLru<CacheKey, Cached>> {
-        // A panic while holding the lock leaves a consistent cache (every operation completes
-        // its accounting before returning), so a poisoned lock is safe to reuse.
-        self.cache.lock().unwrap_or_else(|e| e.into_inner())
+        lock(&self.cache)
+    }
+
+    /// Turns read-ahead on or off: after each frame at step t, a background thread reads the
+    /// bricks that steps t + 1 and t - 1 will need at the same tolerances.
+    pub fn set_prefetch(&mut self, on: bool) {
+        match (on, self.prefetcher.is_some()) {
+            (true, false) => {
+                self.prefetcher = Some(Prefetcher::start(self.tree.clone(), self.source.clone(), self.cache.clone()))
+            }
+            (false, true) => self.prefetcher = None,
+            _ => {}
+        }
+    }
+
+    pub fn prefetch(&self) -> bool {
+        self.prefetcher.is_some()
+    }
+
+    /// Bricks the read-ahead thread has read so far.
+    pub fn bricks_prefetched(&self) -> u64 {
+        self.prefetcher.as_ref().map_or(0, |p| p.loaded.load(Ordering::Relaxed))
     }
 
     fn install<R: Send>(&self, f: impl FnOnce() -> R + Send) -> R {
@@ -227,7 +324,19 @@ impl Renderer {
         let t = check_step(&self.tree, t)?;
         check_tolerance("spatial_tol", spatial_tol)?;
         check_tolerance("temporal_tol", temporal_tol)?;
-        self.install(|| self.render_frame(t, spatial_tol, temporal_tol))
+        let frame = self.install(|| self.render_frame(t, spatial_tol, temporal_tol))?;
+        if let Some(jobs) = self.prefetcher.as_ref().and_then(|p| p.jobs.as_ref()) {
+            let steps = [t + 1, t.wrapping_sub(1)].into_iter().filter(|&s| s < self.tree.steps).collect();
+            let p = &self.prepared;
+            let _ = jobs.send(PrefetchJob {
+                steps,
+                spatial_tol,
+                temporal_tol,
+                order: p.view.order(),
+                classifier: p.classifier.clone(),
+            });
+        }
+        Ok(frame)
     }
 
     /// The reference renderer's frame at step `t`.
@@ -502,6 +611,22 @@ mod tests {
             let b = cold.render(t, 0.01, 0.05).unwrap();
             assert_eq!(a.image, b.image);
         }
+    }
+
+    #[test]
+    fn prefetch_reads_ahead_without_changing_pixels() {
+        let (tree, series) = setup([20, 12, 10], 5);
+        let s = settings(&tree, None, 30.0, false);
+        let plain = Renderer::new(tree.clone(), series.clone(), s.clone(), 1 << 28, None).unwrap();
+        let mut ahead = Renderer::new(tree.clone(), series.clone(), s, 1 << 28, None).unwrap();
+        ahead.set_prefetch(true);
+        for t in 0..5 {
+            assert_eq!(plain.render(t, 0.0, 0.0).unwrap().image, ahead.render(t, 0.0, 0.0).unwrap().image);
+        }
+        // Joining the thread makes the count final.
+        let prefetched = ahead.bricks_prefetched();
+        ahead.set_prefetch(false);
+        assert!(prefetched > 0);
     }
 
     #[test]

@@ -5,8 +5,6 @@ SHELL := /bin/bash
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
-# cargo tests get their own target dir so they do not rebuild pyo3 for the extension each time
-RUST_TEST_TARGET := target/rust-tests
 export PATH := $(CURDIR)/$(BIN):$(HOME)/.cargo/bin:$(PATH)
 export VIRTUAL_ENV := $(CURDIR)/$(VENV)
 
@@ -32,16 +30,32 @@ build: venv ## Build the extension (release) and install tspvol into the virtual
 demo: build ## Run the main job on the built-in shock data set (frames, movie, report in out/demo)
 	$(BIN)/tspvol demo --out out/demo
 
-test-rust: ## Run the Rust core's tests
-	CARGO_TARGET_DIR=$(RUST_TEST_TARGET) cargo test --release -p tspvol-core -q
+# The core's tests share target/ with the extension's release build, so its dependencies
+# (zarrs among them) compile once.
+test-rust: build ## Run the Rust core's tests
+	cargo test --release -p tspvol-core -q
 
-test-python: build ## Run the Python tests
+browser: ## Install Debian's chromium (for the browser test) if /usr/bin/chromium is missing
+	@test -x /usr/bin/chromium || (apt-get update -qq && apt-get install -y -qq chromium)
+.PHONY: browser
+
+test-python: build browser ## Run the Python tests
 	$(BIN)/python -m pytest -q tests
 
 test: venv test-rust test-python ## Install, build and pass every test (Rust and Python)
 
-bench: build ## Run the benchmarks and rewrite BENCHMARKS.md
+bench: build ## Run the benchmarks and rewrite BENCHMARKS.md (with peers and simulation data when installed)
 	$(BIN)/python benchmarks/run.py
+
+bench-peers: venv ## Install the peer renderers the benchmarks compare with (VTK, yt; libOSMesa if missing)
+	$(BIN)/python -m pip install --quiet vtk yt
+	@ldconfig -p | grep -q libOSMesa || (apt-get update -qq && apt-get install -y -qq libosmesa6)
+
+bench-data: venv ## Solve PyClaw's 3-D Euler shock-bubble once into benchmarks/data/ (used by make bench)
+	@command -v gfortran >/dev/null || (apt-get update -qq && apt-get install -y -qq gfortran)
+	@$(BIN)/python -m pip show -q clawpack >/dev/null 2>&1 || $(BIN)/python -m pip install --quiet clawpack
+	$(BIN)/python benchmarks/simdata.py
+.PHONY: bench-peers bench-data
 
 clean: ## Remove build products and the virtualenv
 	rm -rf target $(VENV) out python/tspvol/*.so

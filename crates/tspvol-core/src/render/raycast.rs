@@ -137,6 +137,61 @@ impl March<'_> {
     }
 }
 
+impl March<'_> {
+    /// Four rays at once: `run` for each lane (the same arithmetic, so the same pixels and
+    /// sample counts), with positions and interpolation four wide. A lane whose run
+    /// `k0[l]..=k1[l]` is empty (k0 > k1) takes no samples.
+    #[inline]
+    pub fn run4(&self, rays: &[Ray; 4], k0: [i32; 4], k1: [i32; 4], acc: &mut [[f32; 4]; 4]) -> u64 {
+        let (block, classifier, dt, termination) = (self.block, self.classifier, self.dt, self.termination);
+        let lanes = 0..4usize;
+        let first = lanes.clone().filter(|&l| k0[l] <= k1[l]).map(|l| k0[l]).min();
+        let Some(first) = first else { return 0 };
+        let last = lanes.clone().filter(|&l| k0[l] <= k1[l]).map(|l| k1[l]).max().expect("a lane is not empty");
+        let origin: [[f32; 4]; 3] = std::array::from_fn(|a| std::array::from_fn(|l| rays[l].origin[a]));
+        let dir: [[f32; 4]; 3] = std::array::from_fn(|a| std::array::from_fn(|l| rays[l].dir[a]));
+        // Idle lanes sample a position known to be inside the block (its first own voxel), so
+        // that all four loads stay in bounds; their results are discarded.
+        let safe: [f32; 3] = std::array::from_fn(|a| (block_base(&block)[a] + 1) as f32);
+        let mut c = *acc;
+        let mut taken = 0u64;
+        for k in first..=last {
+            let active: [bool; 4] = std::array::from_fn(|l| k >= k0[l] && k <= k1[l] && c[l][3] < termination);
+            if !active.iter().any(|&a| a) {
+                if lanes.clone().all(|l| k > k1[l] || c[l][3] >= termination || k0[l] > k1[l]) {
+                    break;
+                }
+                continue;
+            }
+            let t = k as f32 * dt;
+            let p: [[f32; 4]; 3] = std::array::from_fn(|a| {
+                std::array::from_fn(|l| if active[l] { origin[a][l] + dir[a][l] * t } else { safe[a] })
+            });
+            let v = block.value4(p);
+            for l in 0..4 {
+                if !active[l] {
+                    continue;
+                }
+                taken += 1;
+                let Some(mut s) = classifier.classify(v[l]) else { continue };
+                if let Some(shading) = self.shading {
+                    let g = block.gradient([p[0][l], p[1][l], p[2][l]]);
+                    let g = [g[0] * self.inv_spacing[0], g[1] * self.inv_spacing[1], g[2] * self.inv_spacing[2]];
+                    s = shading.apply(s, g, rays[l].world_dir);
+                }
+                let w = 1.0 - c[l][3];
+                c[l] = std::array::from_fn(|i| c[l][i] + w * s[i]);
+            }
+        }
+        *acc = c;
+        taken
+    }
+}
+
+fn block_base(block: &VoxelBlock<'_>) -> [i32; 3] {
+    block.base()
+}
+
 /// What the march accumulates over `n` samples of one constant classified value `sample`
 /// (premultiplied), in closed form, stopping where the march would.
 pub fn constant_run(sample: [f32; 4], n: i32, termination: f32) -> [f32; 4] {

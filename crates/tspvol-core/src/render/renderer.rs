@@ -505,7 +505,16 @@ impl Renderer {
                     .enumerate()
                     .map(|(row, out)| {
                         let mut samples = 0;
-                        for (col, px) in out.iter_mut().enumerate() {
+                        let done = out.len() / 4 * 4;
+                        let mut quads = out.chunks_exact_mut(4);
+                        for (q, quad) in (&mut quads).enumerate() {
+                            let rays: [_; 4] = std::array::from_fn(|l| p.view.ray(x0 + 4 * q + l, y0 + row));
+                            let runs: [_; 4] = std::array::from_fn(|l| bounds.samples(&rays[l], p.dt).unwrap_or((1, 0)));
+                            let mut acc: [[f32; 4]; 4] = std::array::from_fn(|l| quad[l]);
+                            samples += march.run4(&rays, runs.map(|r| r.0), runs.map(|r| r.1), &mut acc);
+                            quad.copy_from_slice(&acc);
+                        }
+                        for (col, px) in out.iter_mut().enumerate().skip(done) {
                             let ray = p.view.ray(x0 + col, y0 + row);
                             if let Some((k0, k1)) = bounds.samples(&ray, p.dt) {
                                 samples += march.run(&ray, k0, k1, px);

@@ -81,15 +81,29 @@ impl TransferFunction {
         }
         let xs: Vec<f32> = self.opacity.iter().map(|p| p[0] as f32).collect();
         let alphas: Vec<f32> = self.opacity.iter().map(|p| p[1] as f32).collect();
-        let slopes = xs
-            .windows(2)
-            .zip(alphas.windows(2))
-            .map(|(x, a)| if x[1] > x[0] { (a[1] - a[0]) / (x[1] - x[0]) } else { 0.0 })
+        // Segment c holds the values with exactly c points below them: before the first point
+        // and after the last the opacity is constant (slope 0), in between linear from the
+        // point on its left.
+        let n = xs.len();
+        let segments = (0..=n)
+            .map(|c| {
+                let left = c.saturating_sub(1).min(n - 1);
+                let slope = if c == 0 || c == n || xs[c] <= xs[c - 1] {
+                    0.0
+                } else {
+                    (alphas[c] - alphas[c - 1]) / (xs[c] - xs[c - 1])
+                };
+                Segment { x: xs[left], alpha: alphas[left], slope }
+            })
             .collect();
+        let xs8 = (n <= 8).then(|| std::array::from_fn(|i| xs.get(i).copied().unwrap_or(f32::INFINITY)));
+        let xs4 = (n <= 4).then(|| std::array::from_fn(|i| xs.get(i).copied().unwrap_or(f32::INFINITY)));
         Ok(Classifier {
             xs,
             alphas,
-            slopes,
+            segments,
+            xs8,
+            xs4,
             colors: self.colors.clone(),
             lo: lo as f32,
             inv_width: (1.0 / (hi - lo)) as f32,
@@ -135,6 +149,14 @@ impl OpacityCorrection {
     }
 }
 
+/// One piece of the piecewise-linear opacity: `alpha + (v - x) * slope`.
+#[derive(Clone, Copy, Debug)]
+struct Segment {
+    x: f32,
+    alpha: f32,
+    slope: f32,
+}
+
 /// The transfer function prepared for one sample step: the exact piecewise-linear opacity, the
 /// opacity correction for the step, and the colour map. `classify` is what every sample (and
 /// every MEAN item) goes through; `transparent`, which the item skip relies on, evaluates the
@@ -143,8 +165,13 @@ impl OpacityCorrection {
 pub struct Classifier {
     xs: Vec<f32>,
     alphas: Vec<f32>,
-    /// Opacity slope of each segment between consecutive points.
-    slopes: Vec<f32>,
+    /// `xs.len() + 1` segments, indexed by the number of points below a value.
+    segments: Vec<Segment>,
+    /// Up to eight points padded with +inf (never below a value): a fixed-length count that
+    /// compiles to a few vector compares.
+    xs8: Option<[f32; 8]>,
+    /// The same for up to four points (most transfer functions).
+    xs4: Option<[f32; 4]>,
     colors: Vec<[f32; 3]>,
     lo: f32,
     inv_width: f32,
@@ -169,21 +196,17 @@ impl Classifier {
     /// Opacity per unit length at value `v`: the piecewise-linear function, clamped.
     #[inline(always)]
     pub fn alpha(&self, v: f32) -> f32 {
-        let xs = &self.xs[..];
-        let last = xs.len() - 1;
-        if v <= xs[0] {
-            return self.alphas[0];
-        }
-        if v > xs[last] {
-            return self.alphas[last];
-        }
-        // The first point at or above v; a linear scan beats a binary search for the handful of
-        // points a transfer function has.
-        let mut i = 1;
-        while xs[i] < v {
-            i += 1;
-        }
-        self.alphas[i - 1] + (v - xs[i - 1]) * self.slopes[i - 1]
+        // Counting the points below v, rather than searching, has no data-dependent branch:
+        // a search's mispredictions cost more than the few compares of a transfer function.
+        let below = match (&self.xs4, &self.xs8) {
+            (Some(xs), _) => xs.iter().fold(0usize, |c, &x| c + (x < v) as usize),
+            (None, Some(xs)) => xs.iter().fold(0usize, |c, &x| c + (x < v) as usize),
+            (None, None) => self.xs.iter().fold(0usize, |c, &x| c + (x < v) as usize),
+        };
+        debug_assert!(below < self.segments.len());
+        // SAFETY: below <= xs.len() and there are xs.len() + 1 segments.
+        let s = unsafe { self.segments.get_unchecked(below) };
+        s.alpha + (v - s.x) * s.slope
     }
 
     /// Colour map at value `v` (straight colour).

@@ -19,6 +19,11 @@ impl<'a> VoxelBlock<'a> {
         VoxelBlock { data, base, dims }
     }
 
+    /// Global voxel index of the block's first voxel.
+    pub fn base(&self) -> [i32; 3] {
+        self.base
+    }
+
     /// True when every voxel read by `value` and `gradient` around `p` is inside the block.
     pub fn covers(&self, p: [f32; 3], with_gradient: bool) -> bool {
         let reach = if with_gradient { 1.0 } else { 0.0 };
@@ -50,6 +55,37 @@ impl<'a> VoxelBlock<'a> {
         let (w00, w10, w01, w11) = (uy * uz, ty * uz, uy * tz, ty * tz);
         let row = |off: usize, w: f32| (v(off) * ux + v(off + 1) * tx) * w;
         (row(0, w00) + row(sy, w10)) + (row(sz, w01) + row(sy + sz, w11))
+    }
+
+    /// `value` at four positions at once (`p[axis][lane]`), lane by lane the same arithmetic,
+    /// laid out so that the compiler keeps the four lanes in one vector register.
+    #[inline(always)]
+    pub fn value4(&self, p: [[f32; 4]; 3]) -> [f32; 4] {
+        debug_assert!(self.data.len() < 1 << 24, "value4 is for bricks, not whole grids");
+        // Cell corners as floats: integers below 2^24 are exact, and float arithmetic stays in
+        // vector registers where baseline x86-64 has no four-wide integer multiply.
+        let f: [[f32; 4]; 3] = std::array::from_fn(|a| std::array::from_fn(|l| floor(p[a][l]) as f32));
+        let t: [[f32; 4]; 3] = std::array::from_fn(|a| std::array::from_fn(|l| p[a][l] - f[a][l]));
+        let u: [[f32; 4]; 3] = std::array::from_fn(|a| std::array::from_fn(|l| 1.0 - t[a][l]));
+        let sy = self.dims[0];
+        let sz = self.dims[0] * self.dims[1];
+        let base = self.base.map(|b| b as f32);
+        let (syf, szf) = (sy as f32, sz as f32);
+        let o: [usize; 4] = std::array::from_fn(|l| {
+            let o = (f[0][l] - base[0]) + (f[1][l] - base[1]) * syf + (f[2][l] - base[2]) * szf;
+            // SAFETY: o is a whole number in [0, block voxels) and blocks have under 2^24 voxels.
+            unsafe { o.to_int_unchecked::<i32>() as usize }
+        });
+        debug_assert!(o.iter().all(|&o| o + 1 + sy + sz < self.data.len()), "sample outside its block at {p:?}");
+        // SAFETY: as in `value`; every lane's position lies in the block's owned box.
+        let v = |off: usize| unsafe { *self.data.get_unchecked(off) };
+        let w = |a: [f32; 4], b: [f32; 4]| -> [f32; 4] { std::array::from_fn(|l| a[l] * b[l]) };
+        let (w00, w10, w01, w11) = (w(u[1], u[2]), w(t[1], u[2]), w(u[1], t[2]), w(t[1], t[2]));
+        let row = |off: usize, w: [f32; 4]| -> [f32; 4] {
+            std::array::from_fn(|l| (v(o[l] + off) * u[0][l] + v(o[l] + off + 1) * t[0][l]) * w[l])
+        };
+        let (r0, r1, r2, r3) = (row(0, w00), row(sy, w10), row(sz, w01), row(sy + sz, w11));
+        std::array::from_fn(|l| (r0[l] + r1[l]) + (r2[l] + r3[l]))
     }
 
     /// Central-difference gradient of the interpolated field, one voxel either side, in units of
@@ -92,14 +128,14 @@ impl<'a> VoxelBlock<'a> {
     }
 }
 
-/// `x.floor() as i32` without the libm call that `floor` becomes on baseline x86-64, and
-/// without the NaN and range checks of a saturating `as` conversion.
+/// `x.floor() as i32` for the non-negative positions the ray caster samples (every owned box
+/// starts at voxel 0 or later): truncation, without the libm call that `floor` becomes on
+/// baseline x86-64 and without the checks of a saturating `as` conversion.
 #[inline(always)]
 fn floor(x: f32) -> i32 {
-    debug_assert!(x.is_finite() && x.abs() < (1 << 30) as f32);
-    // SAFETY: sample positions lie inside a block of at most i32::MAX / 4 voxels per axis.
-    let i: i32 = unsafe { x.to_int_unchecked() };
-    i - ((x < i as f32) as i32)
+    debug_assert!(x >= 0.0 && x < (1 << 30) as f32, "position {x} outside the grid");
+    // SAFETY: sample positions lie inside a grid of at most i32::MAX / 4 voxels per axis.
+    unsafe { x.to_int_unchecked() }
 }
 
 #[inline(always)]

@@ -77,7 +77,9 @@ impl StoreWriter {
             vec![leaves, steps as u64, side, side, side],
             vec![1, 1, side, side, side],
             data_type::float32(),
-            0.0f32,
+            // A chunk equal to the fill value everywhere is not written at all, so the fill
+            // value must be one that data never holds: NaN (the build refuses it).
+            f32::NAN,
         )
         .bytes_to_bytes_codecs(vec![
             Arc::new(zarrs::array::codec::ZstdCodec::new(3, false)),
@@ -209,20 +211,26 @@ fn write_tables(path: &Path, fs: &Arc<FilesystemStore>, tree: &Tree) -> Result<(
     write_table(path, fs, "/padded_range", vec![leaves, tree.steps as u64, 2], ranges, &["leaf", "t", "column"])
 }
 
-trait TableElement: zarrs::array::Element + Copy + Default + Send + Sync + Into<zarrs::array::builder::ArrayBuilderFillValue> + 'static {
+/// Element types of the tables, each with a fill value that no table holds (a chunk equal to
+/// the fill value everywhere would not be written).
+trait TableElement: zarrs::array::Element + Copy + Send + Sync + Into<zarrs::array::builder::ArrayBuilderFillValue> + 'static {
+    const FILL: Self;
     fn data_type() -> zarrs::array::DataType;
 }
 impl TableElement for i64 {
+    const FILL: i64 = i64::MIN;
     fn data_type() -> zarrs::array::DataType {
         data_type::int64()
     }
 }
 impl TableElement for f64 {
+    const FILL: f64 = f64::NAN;
     fn data_type() -> zarrs::array::DataType {
         data_type::float64()
     }
 }
 impl TableElement for f32 {
+    const FILL: f32 = f32::NAN;
     fn data_type() -> zarrs::array::DataType {
         data_type::float32()
     }
@@ -233,7 +241,7 @@ fn write_table<T: TableElement>(path: &Path, fs: &Arc<FilesystemStore>, name: &s
 where
     Vec<T>: zarrs::array::IntoArrayBytes<'static>,
 {
-    let array = ArrayBuilder::new(shape.clone(), shape.iter().map(|&s| s.max(1)).collect::<Vec<_>>(), T::data_type(), T::default())
+    let array = ArrayBuilder::new(shape.clone(), shape.iter().map(|&s| s.max(1)).collect::<Vec<_>>(), T::data_type(), T::FILL)
         .bytes_to_bytes_codecs(vec![
             Arc::new(zarrs::array::codec::ZstdCodec::new(3, false)),
             Arc::new(zarrs::array::codec::Crc32cCodec::new()),
@@ -478,6 +486,18 @@ mod tests {
                 assert!(bytes > 0);
             }
         }
+        std::fs::remove_dir_all(&path).unwrap();
+    }
+
+    #[test]
+    fn a_zero_field_and_a_single_step_are_stored_in_full() {
+        let grid = Grid::new([9, 8, 8], [1.0; 3], [0.0; 3]).unwrap();
+        let s = MemorySeries::new(grid, 1, vec![0.0; 9 * 8 * 8]).unwrap();
+        let path = temp("zeros");
+        let (tree, source) = write(&path, &s, BuildOptions { brick: 8, metric: Metric::Range });
+        let n = &tree.octree.nodes[tree.octree.leaves[0] as usize];
+        assert!(source.brick(0, n.lo, n.hi, 0).unwrap().0.data.iter().all(|&v| v == 0.0));
+        assert!(open(&path).is_ok());
         std::fs::remove_dir_all(&path).unwrap();
     }
 

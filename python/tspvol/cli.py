@@ -1,4 +1,4 @@
-"""The ``tspvol`` command line: ``demo``, ``render`` and ``info``.
+"""The ``tspvol`` command line: ``demo``, ``render``, ``info``, ``animate`` and ``serve``.
 
 Every error a user can cause (a bad option, an unknown data set, a step out of range, a bad
 transfer function) ends as one line on stderr, ``error: ...``, and exit code 2.
@@ -356,6 +356,163 @@ def _print_demo_summary(report: dict, out: Path) -> None:
         f"lowest PSNR {psnr_text(t6['psnr_min_db'])} dB"
     )
     typer.echo(f"report: {out / 'report.md'} ({report['timings_s']['total_s']:.1f} s)")
+
+
+# ----------------------------------------------------------------------------- trees from INPUT
+def _tree_of(spec: str, brick: int, metric: str, show: bool):
+    """The tree INPUT names, with the array it was built from (None for a store) and the
+    physical time of each step when the input has them. A directory is opened as a store when
+    it is one, else read as input files."""
+    import os
+
+    import numpy as np
+
+    import tspvol
+
+    if os.path.isdir(spec):
+        try:
+            tree = tspvol.open(spec)
+        except (TspvolError, ValueError, OSError) as store_error:
+            try:
+                data = _load(spec, show)
+            except (TspvolError, ValueError, OSError) as input_error:
+                raise TspvolError(f"{spec!r} is neither a tspvol store ({store_error}) "
+                                  f"nor input files ({input_error})") from None
+        else:
+            return tree, None, _times(tree, tree.steps)
+    else:
+        data = _load(spec, show)
+    tree = tspvol.build(data, brick=brick, metric=metric, progress=show)
+    times = _times(tree, tree.steps) or _times(data, tree.steps)
+    return tree, (data if isinstance(data, np.ndarray) else None), times
+
+
+def _times(source, steps: int):
+    """Physical times of the steps, when the input or store records them."""
+    times = getattr(source, "times", None)
+    if times is None:
+        return None
+    try:
+        values = [float(x) for x in times]
+    except (TypeError, ValueError):
+        return None
+    return values if len(values) == steps else None
+
+
+# ----------------------------------------------------------------------------- serve
+@app.command(short_help="View INPUT in a web browser.")
+def serve(
+    input: str = typer.Argument(..., metavar="STORE_OR_DATASET",
+                                help="A tspvol store (a directory) or any INPUT of 'tspvol render'.", show_default=False),
+    port: int = typer.Option(8000, min=0, max=65535, help="TCP port (0: any free port)."),
+    host: str = typer.Option("127.0.0.1", help="Address to listen on; 0.0.0.0 opens the viewer to the network."),
+    brick: int = typer.Option(32, help="Leaf brick size of the tree (a power of two, 8 to 128)."),
+    metric: Metric = typer.Option(Metric.range, help="Error metric: range (fraction of the data range) or cov (the paper's)."),
+    memory_budget: str = typer.Option("256MB", help="Cache budget of each page's renderer (bricks and partial images)."),
+    sessions: int = typer.Option(8, min=1, help="Pages (browser tabs) served at once; the least recently used is dropped beyond."),
+    max_size: int = typer.Option(2048, min=8, max=16384, help="Largest image side a page may ask for, in pixels."),
+    threads: Optional[int] = typer.Option(None, min=1, help="Render threads per frame (default: all cores)."),
+    progress: Optional[bool] = typer.Option(None, "--progress/--no-progress", help=PROGRESS_HELP, show_default=False),
+) -> None:
+    """Serve a viewer of STORE_OR_DATASET at http://HOST:PORT/: time slider and playback,
+    tolerance sliders, colour map and opacity editor, orbit and zoom, per-frame statistics.
+    Ctrl-C stops the server."""
+    from . import _units
+    from .server import bind, create_app, run
+    from .server import address as server_address
+
+    budget = _units.parse_bytes(memory_budget, "--memory-budget")
+    sock = bind(host, port)  # before the build, so that a port in use fails at once
+    try:
+        show = _show_progress(progress)
+        tree, data, times = _tree_of(input, brick, metric.value, show)
+        url = server_address(sock)
+
+        def ready() -> None:
+            typer.echo(f"tspvol viewer of {input} at {url} (Ctrl-C stops it)")
+
+        application = create_app(tree, data=data, title=input, times=times, memory_budget=budget,
+                                 max_sessions=sessions, max_side=max_size, threads=threads, on_ready=ready)
+        del data
+    except BaseException:
+        sock.close()
+        raise
+    run(application, sock=sock)
+    typer.echo("tspvol viewer stopped")
+
+
+# ----------------------------------------------------------------------------- animate
+@app.command(short_help="Render steps to an MP4 or GIF.")
+def animate(
+    input: str = typer.Argument(..., metavar="STORE_OR_DATASET",
+                                help="A tspvol store (a directory) or any INPUT of 'tspvol render'.", show_default=False),
+    out: Path = typer.Option(..., "-o", "--out", help="Output movie, .mp4 or .gif.", show_default=False),
+    steps: Optional[str] = typer.Option(None, metavar="START:STOP[:STRIDE]",
+                                        help="Steps to render, STOP exclusive, e.g. 0:30 (default: every step)."),
+    orbit: Optional[float] = typer.Option(None, metavar="DEGREES",
+                                          help="Turn the camera by DEGREES about the vertical axis over the movie."),
+    fps: float = typer.Option(10.0, min=0.1, max=240.0, help="Frames per second of the movie."),
+    colorbar: bool = typer.Option(True, "--colorbar/--no-colorbar", help="Burn in a colour bar."),
+    label: bool = typer.Option(True, "--label/--no-label", help="Burn in the step (and physical time)."),
+    stats: Optional[Path] = typer.Option(None, help="Per-frame statistics CSV (default: OUT with .stats.csv)."),
+    spatial_tol: float = typer.Option(0.0, "--spatial-tol", "--ts", min=0.0, help="Spatial error tolerance (0 = exact)."),
+    temporal_tol: float = typer.Option(0.0, "--temporal-tol", "--tt", min=0.0, help="Temporal error tolerance (0 = exact)."),
+    width: int = typer.Option(512, min=1, help="Image width in pixels."),
+    height: int = typer.Option(512, min=1, help="Image height in pixels."),
+    azimuth: float = typer.Option(30.0, help="Camera azimuth in degrees (0 = looking from the +z side)."),
+    elevation: float = typer.Option(20.0, help="Camera elevation in degrees."),
+    zoom: float = typer.Option(1.0, help="Zoom factor (1 frames the whole volume)."),
+    fov: Optional[float] = typer.Option(None, help="Vertical field of view in degrees; omit for orthographic."),
+    colormap: str = typer.Option("viridis", help="Matplotlib colour map name."),
+    opacity: Optional[str] = typer.Option(
+        None, metavar="V:A,V:A,...",
+        help="Opacity control points value:alpha (alpha per unit world length), ascending in value. "
+             "Default: a ramp from 0 at the low end of the range to 4 / diagonal at the high end."),
+    value_range: Optional[str] = typer.Option(None, "--range", metavar="LO,HI", help="Colour range (default: the data range)."),
+    scale: Scale = typer.Option(Scale.linear, help="Colour scale."),
+    step: float = typer.Option(0.5, help="Sample step along rays, in world units."),
+    shading: bool = typer.Option(False, "--shading/--no-shading", help="Gradient Blinn-Phong shading with a head light."),
+    background: str = typer.Option("0,0,0", metavar="R,G,B", help="Background colour, components in [0, 1]."),
+    brick: int = typer.Option(32, help="Leaf brick size of the tree (a power of two, 8 to 128)."),
+    metric: Metric = typer.Option(Metric.range, help="Error metric: range (fraction of the data range) or cov (the paper's)."),
+    reference: bool = typer.Option(False, "--reference", help="Use the reference renderer (plain ray march, no tree)."),
+    memory_budget: Optional[str] = typer.Option(None, help="Renderer cache budget, e.g. 512MB (default: the package default)."),
+    threads: Optional[int] = typer.Option(None, min=1, help="Render threads (default: all cores)."),
+    progress: Optional[bool] = typer.Option(None, "--progress/--no-progress", help=PROGRESS_HELP, show_default=False),
+) -> None:
+    """Render steps of STORE_OR_DATASET to a movie (MP4 or GIF) of exactly WIDTH x HEIGHT, with
+    a per-frame statistics CSV beside it, and print a summary."""
+    import tspvol
+
+    from . import animate as animation
+
+    try:
+        animation._check_movie_path(out)
+    except TspvolError as exc:
+        raise typer.BadParameter(str(exc), param_hint="'-o'") from None
+    points = parse_pairs(opacity, "'--opacity'", "1:0,3.8:0.03") if opacity is not None else None
+    lo_hi = parse_numbers(value_range, 2, "'--range'", "1,3.8") if value_range is not None else None
+    bg = parse_numbers(background, 3, "'--background'", "1,1,1")
+    tf = tspvol.TransferFunction(colormap, points, range=lo_hi, scale=scale.value)
+    show = _show_progress(progress)
+
+    tree, data, times = _tree_of(input, brick, metric.value, show)
+    del data
+    chosen = animation.parse_steps(steps, tree.steps) if steps is not None else range(tree.steps)
+    camera = tspvol.Camera.orbit(tree, azimuth=azimuth, elevation=elevation, zoom=zoom, fov=fov)
+    renderer = tspvol.Renderer(tree, width, height, camera, tf, step=step, shading=shading, background=bg,
+                               memory_budget=memory_budget, threads=threads)
+    movie = animation.animate(renderer, out, chosen, spatial_tol=spatial_tol, temporal_tol=temporal_tol,
+                              orbit=orbit, fps=fps, colorbar=colorbar, label=label, times=times,
+                              stats=True if stats is None else stats, progress=show, reference=reference)
+    rows = movie.rows
+    reused = sum(r["images_reused"] for r in rows)
+    made = sum(r["images_rendered"] for r in rows)
+    typer.echo(
+        f"{movie.frames} frames {movie.width}x{movie.height} at {movie.fps:g} fps -> {movie.path}; "
+        f"render {movie.render_s:.2f} s ({1000 * movie.render_s / movie.frames:.1f} ms per frame), "
+        f"images reused/rendered {reused}/{made}; stats -> {movie.stats_path}"
+    )
 
 
 if __name__ == "__main__":

@@ -1,24 +1,39 @@
-"""What the command line accepts as INPUT: a built-in data set, optionally sized, or a ``.npy`` file.
+"""What the command line accepts as INPUT: a built-in data set, optionally sized, or files.
 
 ``shock_wave``                 the data set at its default (the paper's) size
 ``shock_wave:128x32x32x8``     nx x ny x nz x steps, in the order of the generator's arguments
 ``shear_flow:64x10``           n x steps
 ``delta_wing:67x209x49x50``    nx x ny x nz x steps
 ``path/to/series.npy``         a ``(T, nz, ny, nx)`` array, memory-mapped rather than read
+``path/to/data.nc``            any input :func:`tspvol.readers.open_reader` reads: NetCDF, HDF5,
+                               Zarr, a ``.pvd`` or ``.vti`` files, a directory or glob of
+                               per-step ``.npy`` (or raw) files
+``path/to/data.nc:rho``        the same with the variable (or VTK array) named after a colon
 """
 
 from __future__ import annotations
 
+import glob
 import inspect
 import os
 import re
+from typing import Any
 
 import numpy as np
 
 from . import datasets
 from .errors import InvalidInputError, ParameterError, ShapeError, StoreNotFoundError
 
-__all__ = ["load_input", "size_names", "describe_inputs"]
+__all__ = ["load_input", "size_names", "describe_inputs", "FILE_INPUTS"]
+
+# For help texts: the files INPUT may name besides the data sets.
+FILE_INPUTS = (
+    "a .npy file holding a (T, nz, ny, nx) array; NetCDF, HDF5 or Zarr (PATH:VAR names the variable); "
+    "a VTK .pvd or .vti; or a directory or glob of per-step .npy files"
+)
+# File name endings that make an INPUT a path even before it is found to exist.
+_FILE_SUFFIXES = (".npy", ".nc", ".nc4", ".nc3", ".cdf", ".netcdf", ".h5", ".hdf5", ".hdf", ".he5",
+                  ".zarr", ".pvd", ".vti")
 
 # Generator arguments that are not sizes; they keep their defaults on the command line.
 _NOT_SIZES = ("seed",)
@@ -40,19 +55,56 @@ def _syntax(name: str) -> str:
     return "x".join(n.upper() for n in size_names(name))
 
 
-def load_input(spec: str) -> np.ndarray:
-    """The ``(T, nz, ny, nx)`` series that ``spec`` names (see the module docstring)."""
+def load_input(spec: str, *, var: str | None = None, time_dim: str | None = None,
+               shape: Any = None, dtype: Any = None):
+    """The ``(T, nz, ny, nx)`` series that ``spec`` names (see the module docstring): an array
+    for a data set or a ``.npy`` file (memory-mapped), else a :class:`tspvol.readers.Reader`,
+    which has ``shape`` and converts to an array. The keywords are
+    :func:`tspvol.readers.open_reader`'s."""
     if not isinstance(spec, str) or not spec.strip():
-        raise ParameterError(f"INPUT must be a data set name or a .npy path; known data sets: {describe_inputs()}")
+        raise ParameterError(f"INPUT must be a data set name or a path; known data sets: {describe_inputs()}")
+    options = {"var": var, "time_dim": time_dim, "shape": shape, "dtype": dtype}
     name, colon, sizes = spec.partition(":")
     if name in datasets.DATASETS:
+        given = [k for k, v in options.items() if v is not None]
+        if given:
+            raise ParameterError(f"{spec!r}: {', '.join(given)} apply to files, not to the data set {name}")
         if colon and not sizes:
             raise ParameterError(f"{spec!r}: sizes missing after ':'; for example {name}:{_example(name)}")
         return _generate(name, sizes, spec)
-    if spec.endswith(".npy") or os.path.exists(spec) or os.sep in spec:
-        return _load_npy(spec)
+    path, var_from_spec = _split_var(spec)
+    if path is not None:
+        if var is not None:
+            raise ParameterError(f"{spec!r}: the variable is given twice (after ':' and as var={var!r})")
+        options["var"] = var_from_spec
+        return _open_files(path, options)
+    if _looks_like_path(spec):
+        if spec.endswith(".npy") and not glob.has_magic(spec) and all(v is None for v in options.values()):
+            return _load_npy(spec)
+        return _open_files(spec, options)
     known = ", ".join(sorted(datasets.DATASETS))
-    raise ParameterError(f"unknown data set {name!r}: choose one of {known}, or give a path to a .npy file")
+    raise ParameterError(f"unknown data set {name!r}: choose one of {known}, or give a path to a .npy file or another input file")
+
+
+def _looks_like_path(spec: str) -> bool:
+    return (os.path.exists(spec) or os.sep in spec or glob.has_magic(spec)
+            or spec.lower().rstrip(os.sep).endswith(_FILE_SUFFIXES))
+
+
+def _split_var(spec: str) -> tuple[str | None, str | None]:
+    """``("data.nc", "rho")`` for ``data.nc:rho`` when ``data.nc`` exists and the whole does not."""
+    if os.path.exists(spec) or ":" not in spec:
+        return None, None
+    path, _, var = spec.rpartition(":")
+    if var and (os.path.exists(path) or glob.has_magic(path)):
+        return path, var
+    return None, None
+
+
+def _open_files(spec: str, options: dict):
+    from .readers import open_reader
+
+    return open_reader(spec, **options)
 
 
 def _generate(name: str, sizes: str, spec: str) -> np.ndarray:

@@ -266,7 +266,7 @@ def build(
     spacing = (1.0, 1.0, 1.0) if spacing is None else _vector3(spacing, "spacing")
     origin = (0.0, 0.0, 0.0) if origin is None else _vector3(origin, "origin")
     if path is not None:
-        return _build_store(data, os.fspath(path), brick, metric, spacing, origin, progress)
+        return _build_store(data, os.path.normpath(os.fspath(path)), brick, metric, spacing, origin, progress)
     if _is_reader(data):
         data = np.stack([np.asarray(data.read_step(t)) for t in range(data.shape[0])])
     series = _as_series(data)
@@ -328,9 +328,10 @@ def _build_store(data, path, brick, metric, spacing, origin, progress) -> Tree:
     if not os.path.isdir(parent):
         raise StoreNotFoundError(f"cannot write {path!r}: the folder {parent!r} does not exist")
     # Builds killed earlier (kill -9) leave their partial folders; they are never valid stores.
+    # A partial folder of a build that is still running is left alone.
     base = os.path.basename(os.path.abspath(path))
     for name in os.listdir(parent):
-        if name.startswith(base + ".partial-"):
+        if name.startswith(base + ".partial-") and not _process_alive(name.rsplit("-", 1)[-1]):
             shutil.rmtree(os.path.join(parent, name), ignore_errors=True)
     partial = os.path.join(parent, f"{base}.partial-{os.getpid()}")
     bar, update = _progress_bar(progress, "writing store")
@@ -367,6 +368,16 @@ def _build_store(data, path, brick, metric, spacing, origin, progress) -> Tree:
     return open(path)
 
 
+def _process_alive(pid: str) -> bool:
+    try:
+        os.kill(int(pid), 0)
+    except (ValueError, ProcessLookupError):
+        return False
+    except PermissionError:
+        return True
+    return int(pid) != 0
+
+
 def _replace(partial: str, path: str) -> None:
     """Moves the finished store into place; an old store there is removed only afterwards."""
     old = None
@@ -391,6 +402,6 @@ def open(path: str | os.PathLike) -> Tree:  # noqa: A001 - the public name DESIG
     """Opens a tree stored on disk by ``build(data, path)``."""
     if not isinstance(path, (str, os.PathLike)):
         raise InputTypeError(f"path must be a string or os.PathLike, got {type(path).__name__}")
-    path = os.fspath(path)
+    path = os.path.normpath(os.fspath(path))
     core, meta = _core.CoreTree.open(path)
     return Tree(core, path=path, metadata=json.loads(meta))

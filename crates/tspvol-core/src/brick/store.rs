@@ -158,6 +158,8 @@ impl StoreWriter {
             grid: self.grid.clone(),
             steps: self.steps,
             side: chunk_side(self.options.brick),
+            // A store being written moves into place when done: it has no fixed identity yet.
+            identity: None,
         };
         let tree = build_from_bricks(&source, self.value_range, self.options, progress)?;
         write_tables(&self.path, &self.fs, &tree)?;
@@ -262,11 +264,37 @@ pub struct StoreSource {
     grid: Grid,
     steps: usize,
     side: usize,
+    /// The store directory's identity when opened: a store rebuilt at the same path is another
+    /// directory, whose bricks must not be mixed with this tree's statistics.
+    identity: Option<(u64, u64)>,
+}
+
+fn identity(path: &Path) -> Option<(u64, u64)> {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::MetadataExt;
+        std::fs::metadata(path).ok().map(|m| (m.dev(), m.ino()))
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = path;
+        None
+    }
 }
 
 impl StoreSource {
     pub fn path(&self) -> &Path {
         &self.path
+    }
+
+    fn check_identity(&self) -> Result<()> {
+        if self.identity.is_some() && identity(&self.path) != self.identity {
+            return Err(Error::Store(format!(
+                "{}: the store was replaced or removed since it was opened; open it again",
+                self.path.display()
+            )));
+        }
+        Ok(())
     }
 }
 
@@ -281,20 +309,17 @@ impl BrickSource for StoreSource {
 
     fn brick(&self, leaf: usize, lo: [usize; 3], hi: [usize; 3], step: usize) -> Result<(Brick, usize)> {
         let idx = [leaf as u64, step as u64, 0, 0, 0];
-        let where_ = || format!("the brick of leaf {leaf} at step {step} (chunk bricks/c/{leaf}/{step}/0/0/0)");
-        let encoded = self
-            .bricks
-            .retrieve_encoded_chunk(&idx)
-            .map_err(|e| store_err(&self.path, format!("cannot read {}", where_()), e))?;
-        let Some(encoded) = encoded else {
-            return Err(Error::Store(format!("{}: {} is missing", self.path.display(), where_())));
-        };
-        let bytes_read = encoded.len();
+        let key = format!("bricks/c/{leaf}/{step}/0/0/0");
+        let where_ = || format!("the brick of leaf {leaf} at step {step} (chunk {key})");
+        self.check_identity()?;
         let chunk: Vec<f32> = self
             .bricks
             .retrieve_chunk_if_exists(&idx)
             .map_err(|e| store_err(&self.path, format!("{} is corrupted", where_()), e))?
             .ok_or_else(|| Error::Store(format!("{}: {} is missing", self.path.display(), where_())))?;
+        // The encoded size, from the file system: reading the chunk a second time to count it
+        // would double the I/O.
+        let bytes_read = std::fs::metadata(self.path.join(&key)).map(|m| m.len() as usize).unwrap_or(0);
         let (base, dims) = Brick::padded(lo, hi);
         let side = self.side;
         let mut data = vec![0.0f32; dims.iter().product()];
@@ -428,7 +453,7 @@ pub fn open(path: &Path) -> Result<(Tree, StoreSource, Value)> {
         padded_range: ranges.chunks_exact(2).map(|c| [c[0], c[1]]).collect(),
         value_range: [range[0] as f32, range[1] as f32],
     };
-    let source = StoreSource { path: path.to_path_buf(), bricks, grid, steps, side: side as usize };
+    let source = StoreSource { path: path.to_path_buf(), bricks, grid, steps, side: side as usize, identity: identity(path) };
     Ok((tree, source, meta))
 }
 

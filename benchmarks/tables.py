@@ -1,0 +1,122 @@
+"""The paper's tables (Shen, Chiang and Ma 1999, section 4) on one time series: tree size and
+build time (Table 2), throughput of both renderers, one step at four spatial tolerances
+(Tables 3-5) and every step at a temporal tolerance (Tables 6-8)."""
+
+from __future__ import annotations
+
+import statistics
+import time
+
+import numpy as np
+
+import tspvol
+from tspvol.demo import black_rgb
+
+from common import frame_quality, median_frame, msps_per_core, renderer, timed_cold
+
+IMAGE = 300  # the paper's image size
+REPEATS = 3
+
+# Per data set: constructor arguments (full, quick), the paper's spatial tolerances (Tables
+# 3-5), temporal tolerance (Tables 6-8) and the steps its tables list.
+DATASETS = {
+    "shock_wave": {
+        "full": {}, "quick": {"nx": 128, "ny": 32, "nz": 32, "steps": 8},
+        "spatial": [0.0, 0.01, 0.05, 0.08], "temporal": 0.01, "steps": [0, 7, 14, 21, 28],
+        "paper_table2": {"mb": 18.3, "percent": 7.3, "build_s": 116},
+        "paper_spatial_speedup": [1, 2.99, 3.11, 3.67],
+        "paper_temporal_speedup": [1, 4.74, 6.84, 6.90, 6.50],
+    },
+    "delta_wing": {
+        "full": {}, "quick": {"nx": 34, "ny": 104, "nz": 25, "steps": 10},
+        "spatial": [0.0, 0.005, 0.02, 0.03], "temporal": 0.001, "steps": [0, 12, 24, 36, 48],
+        "paper_table2": {"mb": 0.53, "percent": 0.39, "build_s": 59},
+        "paper_spatial_speedup": [1, 1.47, 3.59, 3.61],
+        "paper_temporal_speedup": [1, 2.5, 5.4, 5.4, 3.1],
+    },
+    "shear_flow": {
+        "full": {}, "quick": {"n": 48, "steps": 8},
+        "spatial": [0.0, 0.7, 0.9, 0.95], "temporal": 0.8, "steps": [0, 9, 18, 27, 36],
+        "paper_table2": {"mb": 20.01, "percent": 5.9, "build_s": 156},
+        "paper_spatial_speedup": [1, 1.56, 2.15, 2.39],
+        "paper_temporal_speedup": [1, 4.3, 3.9, 2.5, 5.1],
+    },
+}
+
+# Simulation output (benchmarks/data, made by `make bench-data`): the shock wave's tolerances,
+# since it is a shock-driven flow of the same kind; every fifth step listed.
+SIMULATION = {"spatial": [0.0, 0.01, 0.05, 0.08], "temporal": 0.01}
+
+
+def make(name: str, quick: bool) -> np.ndarray:
+    spec = DATASETS[name]
+    return tspvol.datasets.DATASETS[name](**spec["quick" if quick else "full"])
+
+
+def bench(data: np.ndarray, spec: dict, quick: bool) -> dict:
+    """Every table for one ``(T, nz, ny, nx)`` series; ``spec`` gives the tolerances and the
+    steps to list (default every fifth)."""
+    out: dict = {"shape": list(data.shape)}
+
+    builds = {}
+    for brick in (16, 32):
+        start = time.perf_counter()
+        tree = tspvol.build(data, brick=brick, metric="cov", progress=False)
+        seconds = time.perf_counter() - start
+        builds[brick] = {
+            "tree_mb": tree.nbytes / 1e6, "percent_of_data": 100.0 * tree.nbytes / tree.data_nbytes,
+            "build_s": seconds, "build_mb_per_s": tree.data_nbytes / 1e6 / seconds,
+            "nodes": tree.summary()["nodes"], "leaves": tree.summary()["leaves"],
+        }
+    out["table2"] = builds
+    tree = tspvol.build(data, brick=32, metric="cov", progress=False)
+    steps = tree.steps
+    listed = spec.get("steps") or list(range(0, steps, 5))
+    r = renderer(tree, IMAGE)
+    references = {}
+
+    def reference(t):
+        if t not in references:
+            references[t] = black_rgb(r.render_reference(t))
+        return references[t]
+
+    # Throughput: reference ray march and the TSP renderer at tolerance 0, same frame.
+    t_mid = steps // 2
+    ref = median_frame([r.render_reference(t_mid) for _ in range(REPEATS)])
+    tsp = timed_cold(r, t_mid, 0.0, 0.0, REPEATS)
+    out["throughput"] = {
+        "step": t_mid, "threads": r.threads,
+        "reference_ms": ref.stats["ms"], "reference_msps_per_core": msps_per_core(ref.stats["samples"], ref.stats["ms"], r.threads),
+        "tsp_ms": tsp.stats["ms"], "tsp_msps_per_core": msps_per_core(tsp.stats["samples"], tsp.stats["ms"], r.threads),
+        "tsp_over_reference_speed": ref.stats["ms"] / tsp.stats["ms"],
+        "max_abs_diff": float(np.abs(tsp.image - ref.image).max()),
+        **{"tsp_" + k: v for k, v in frame_quality(tsp, black_rgb(ref)).items()},
+    }
+
+    # Tables 3-5: one step at four spatial tolerances.
+    rows = []
+    base_ms = None
+    for ts in spec["spatial"]:
+        f = timed_cold(r, 0, ts, 0.0, REPEATS)
+        base_ms = base_ms or f.stats["ms"]
+        q = frame_quality(f, reference(0))
+        rows.append({"spatial_tol": ts, "ms": f.stats["ms"], "speedup": base_ms / f.stats["ms"], "psnr": q["psnr"], "ssim": q["ssim"],
+                     **{k: f.stats[k] for k in ("items_mean", "items_data", "items_skipped", "samples")}})
+    out["spatial"] = rows
+
+    # Tables 6-8: every step in order at tolerance 0 and at the temporal tolerance, each with a
+    # renderer of its own (warm cache over time), interleaved so both see the same machine.
+    exact, coherent = renderer(tree, IMAGE), renderer(tree, IMAGE)
+    rows = []
+    for t in range(steps):
+        f0 = exact.render(t, 0.0, 0.0)
+        f1 = coherent.render(t, 0.0, spec["temporal"])
+        q = frame_quality(f1, reference(t)) if t in listed or quick else {"psnr": None, "ssim": None}
+        rows.append({"t": t, "ms_tt0": f0.stats["ms"], "ms": f1.stats["ms"], "speedup": f0.stats["ms"] / f1.stats["ms"],
+                     "images_reused": f1.stats["images_reused"], "images_rendered": f1.stats["images_rendered"],
+                     "psnr": q["psnr"], "ssim": q["ssim"]})
+    out["temporal"] = {"temporal_tol": spec["temporal"], "listed": listed, "rows": rows,
+                       "mean_speedup_after_step0": statistics.mean(r_["speedup"] for r_ in rows[1:]) if steps > 1 else None,
+                       "total_speedup": sum(r_["ms_tt0"] for r_ in rows) / sum(r_["ms"] for r_ in rows),
+                       "min_psnr_listed": min(r_["psnr"] for r_ in rows if r_["psnr"] is not None)}
+    return out

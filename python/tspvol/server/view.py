@@ -1,0 +1,304 @@
+"""A view of the data as the page asks for it: parsed and checked once from the query string.
+
+Every frame request carries the whole view (step, tolerances, camera, transfer function, image
+size), so a request never depends on what another tab or an earlier request set. The same
+names make up the page's URL, so that a link reopens the same view.
+
+=========  ===========================================================  ==============
+name       meaning                                                      default
+=========  ===========================================================  ==============
+t          time step, 0 to T-1                                          0
+ts, tt     spatial and temporal tolerance (>= 0; 0 and 0 are exact)     0, 0.01
+az, el     camera azimuth and elevation in degrees (Camera.orbit)       30, 20
+zoom       zoom factor (1 frames the whole volume)                      1
+fov        vertical field of view in degrees; empty for orthographic    (orthographic)
+cmap       matplotlib colour map name                                   viridis
+op         opacity points ``value:alpha,value:alpha,...``               (the default ramp)
+range      colour range ``low,high``; empty for the data range          (data range)
+scale      colour scale, ``linear`` or ``log``                          linear
+w, h       image width and height in pixels                             384, 384
+step       sample step along rays, in world units                       half a voxel side
+shading    gradient shading, 0 or 1                                     0
+bg         background ``r,g,b`` in [0, 1]                               0,0,0
+=========  ===========================================================  ==============
+
+Frame requests add ``sid`` (the page's session id), ``fmt`` (``jpeg`` or ``png``), ``q`` (JPEG
+quality), ``ahead`` (how many following steps to render ahead) and ``preview`` (1 while the
+user drags: the page asks for a smaller image and ahead=0).
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+from ..camera import Camera
+from ..errors import ParameterError, StepOutOfRangeError
+from ..transfer import TransferFunction
+
+__all__ = ["View", "FrameRequest", "parse_view", "parse_frame_request", "VIEW_KEYS", "REQUEST_KEYS", "Limits"]
+
+VIEW_KEYS = ("t", "ts", "tt", "az", "el", "zoom", "fov", "cmap", "op", "range", "scale", "w", "h", "step", "shading", "bg")
+REQUEST_KEYS = ("sid", "fmt", "q", "ahead", "preview")
+
+DEFAULT_TEMPORAL_TOL = 0.01
+DEFAULT_SIZE = 384
+MAX_AHEAD = 8
+_SESSION_ID = re.compile(r"[A-Za-z0-9_-]{1,64}")
+
+
+@dataclass(frozen=True)
+class Limits:
+    """What a request may ask for. ``max_side`` bounds each image side, ``min_step`` the sample
+    step (a tiny step would make one frame take minutes and hold the server); ``default_step``
+    is the step of a view that names none."""
+
+    steps: int
+    max_side: int = 2048
+    min_side: int = 8
+    min_step: float = 0.05
+    max_step: float = 64.0
+    default_step: float = 0.5
+
+
+@dataclass(frozen=True)
+class View:
+    t: int = 0
+    spatial_tol: float = 0.0
+    temporal_tol: float = DEFAULT_TEMPORAL_TOL
+    azimuth: float = 30.0
+    elevation: float = 20.0
+    zoom: float = 1.0
+    fov: float | None = None
+    colormap: str = "viridis"
+    opacity: tuple[tuple[float, float], ...] | None = None
+    range: tuple[float, float] | None = None
+    scale: str = "linear"
+    width: int = DEFAULT_SIZE
+    height: int = DEFAULT_SIZE
+    step: float = 0.5
+    shading: bool = False
+    background: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    # The parts of the view that the renderer's settings hold, by the name the page shows.
+    def camera_key(self) -> tuple:
+        return (self.azimuth, self.elevation, self.zoom, self.fov)
+
+    def transfer_key(self) -> tuple:
+        return (self.colormap, self.opacity, self.range, self.scale)
+
+    def settings_key(self) -> tuple:
+        """Everything that changes the renderer's pixels (not the step or the tolerances)."""
+        return (self.camera_key(), self.transfer_key(), (self.width, self.height), self.step, self.shading)
+
+    def changed(self, other: "View | None") -> list[str]:
+        """Which renderer settings differ from ``other``, as words for the page."""
+        if other is None:
+            return []
+        names = []
+        if self.camera_key() != other.camera_key():
+            names.append("camera")
+        if self.transfer_key() != other.transfer_key():
+            names.append("transfer function")
+        if (self.width, self.height) != (other.width, other.height):
+            names.append("image size")
+        if self.step != other.step:
+            names.append("sample step")
+        if self.shading != other.shading:
+            names.append("shading")
+        return names
+
+    def camera(self, tree) -> Camera:
+        return Camera.orbit(tree, azimuth=self.azimuth, elevation=self.elevation, zoom=self.zoom, fov=self.fov)
+
+    def transfer_function(self) -> TransferFunction:
+        return TransferFunction(self.colormap, self.opacity, range=self.range, scale=self.scale)
+
+    def query(self) -> dict[str, str]:
+        """The view as query parameters (the inverse of :func:`parse_view`)."""
+        q = {
+            "t": str(self.t), "ts": _num(self.spatial_tol), "tt": _num(self.temporal_tol),
+            "az": _num(self.azimuth), "el": _num(self.elevation), "zoom": _num(self.zoom),
+            "cmap": self.colormap, "scale": self.scale, "w": str(self.width), "h": str(self.height),
+            "step": _num(self.step), "shading": "1" if self.shading else "0",
+            "bg": ",".join(_num(c) for c in self.background),
+        }
+        if self.fov is not None:
+            q["fov"] = _num(self.fov)
+        if self.opacity is not None:
+            q["op"] = ",".join(f"{_num(v)}:{_num(a)}" for v, a in self.opacity)
+        if self.range is not None:
+            q["range"] = f"{_num(self.range[0])},{_num(self.range[1])}"
+        return q
+
+
+@dataclass(frozen=True)
+class FrameRequest:
+    view: View
+    session: str = "default"
+    format: str = "jpeg"
+    quality: int = 85
+    ahead: int = 2
+    preview: bool = False
+
+    def key(self) -> tuple:
+        """A frame's identity: the same key gives the same bytes."""
+        v = self.view
+        return (v.settings_key(), v.t, v.spatial_tol, v.temporal_tol, v.background, self.format, self.quality)
+
+
+def _num(x: float) -> str:
+    return f"{x:.10g}"
+
+
+# ----------------------------------------------------------------------------- parsing
+def _number(params: Mapping[str, str], name: str, default: float, what: str, *, low=None, high=None,
+            low_open=False, allow_inf=False) -> float:
+    text = params.get(name)
+    if text is None or text.strip() == "":
+        return default
+    try:
+        value = float(text)
+    except ValueError:
+        raise ParameterError(f"{name}: {what} must be a number, got {text!r}") from None
+    if math.isnan(value) or (math.isinf(value) and not allow_inf):
+        raise ParameterError(f"{name}: {what} must be a finite number, got {text!r}")
+    if low is not None and (value <= low if low_open else value < low):
+        raise ParameterError(f"{name}: {what} must be {'>' if low_open else '>='} {low:g}, got {text}")
+    if high is not None and value > high:
+        raise ParameterError(f"{name}: {what} must be <= {high:g}, got {text}")
+    return value
+
+
+def _integer(params: Mapping[str, str], name: str, default: int, what: str, low: int, high: int,
+             unit: str = "") -> int:
+    text = params.get(name)
+    if text is None or text.strip() == "":
+        return default
+    if not re.fullmatch(r"\s*[+-]?[0-9]{1,12}\s*", text):
+        raise ParameterError(f"{name}: {what} must be an integer, got {text!r}")
+    value = int(text)
+    if not low <= value <= high:
+        raise ParameterError(f"{name}: {what} must be {low} to {high}{unit}, got {value}")
+    return value
+
+
+def _flag(params: Mapping[str, str], name: str, default: bool) -> bool:
+    text = params.get(name)
+    if text is None or text.strip() == "":
+        return default
+    t = text.strip().lower()
+    if t in ("1", "true", "on", "yes"):
+        return True
+    if t in ("0", "false", "off", "no"):
+        return False
+    raise ParameterError(f"{name}: expected 0 or 1, got {text!r}")
+
+
+def _numbers(text: str, name: str, what: str) -> list[float]:
+    try:
+        values = [float(p) for p in text.split(",")]
+    except ValueError:
+        raise ParameterError(f"{name}: {what}, got {text!r}") from None
+    if not all(math.isfinite(v) for v in values):
+        raise ParameterError(f"{name}: {what} (finite numbers), got {text!r}")
+    return values
+
+
+def _opacity(text: str | None) -> tuple[tuple[float, float], ...] | None:
+    if text is None or text.strip() == "":
+        return None
+    points = []
+    for part in text.split(","):
+        v, colon, a = part.partition(":")
+        try:
+            point = (float(v), float(a)) if colon else None
+        except ValueError:
+            point = None
+        if point is None:
+            raise ParameterError(f"op: opacity points must be value:alpha pairs separated by commas such as "
+                                 f"'1.05:0,3.8:0.03', got {part.strip()!r}")
+        points.append(point)
+    if len(points) > 64:
+        raise ParameterError(f"op: at most 64 opacity points, got {len(points)}")
+    return tuple(points)
+
+
+def parse_view(params: Mapping[str, str], limits: Limits) -> View:
+    """The view a query string describes; every bad value raises a ParameterError naming the
+    parameter. Checks that need the tree (the camera, the colour range against the data) are
+    left to the renderer, whose errors are just as specific."""
+    steps = limits.steps
+    text_t = params.get("t")
+    t = 0
+    if text_t is not None and text_t.strip() != "":
+        if not re.fullmatch(r"\s*[+-]?[0-9]{1,12}\s*", text_t):
+            raise ParameterError(f"t: the step must be an integer, got {text_t!r}")
+        t = int(text_t)
+        if not 0 <= t < steps:
+            raise StepOutOfRangeError(f"t: step {t} is out of range: the series has steps 0 to {steps - 1}")
+    ts = _number(params, "ts", 0.0, "the spatial tolerance", low=0.0, allow_inf=True)
+    tt = _number(params, "tt", DEFAULT_TEMPORAL_TOL, "the temporal tolerance", low=0.0, allow_inf=True)
+    az = _number(params, "az", 30.0, "the azimuth (degrees)", low=-1e6, high=1e6)
+    el = _number(params, "el", 20.0, "the elevation (degrees)", low=-90.0, high=90.0)
+    zoom = _number(params, "zoom", 1.0, "the zoom factor", low=0.01, high=1000.0)
+    fov_text = params.get("fov")
+    fov = None
+    if fov_text is not None and fov_text.strip() not in ("", "none", "ortho"):
+        fov = _number(params, "fov", 0.0, "the field of view (degrees)", low=0.0, low_open=True, high=179.0)
+    colormap = (params.get("cmap") or "viridis").strip()
+    opacity = _opacity(params.get("op"))
+    range_text = params.get("range")
+    value_range = None
+    if range_text is not None and range_text.strip() != "":
+        lo_hi = _numbers(range_text, "range", "expected two numbers low,high")
+        if len(lo_hi) != 2:
+            raise ParameterError(f"range: expected two numbers low,high, got {range_text!r}")
+        value_range = (lo_hi[0], lo_hi[1])
+    scale = (params.get("scale") or "linear").strip()
+    if scale not in ("linear", "log"):
+        raise ParameterError(f"scale: choose linear or log, got {scale!r}")
+    width = _integer(params, "w", DEFAULT_SIZE, "image size: the width", limits.min_side, limits.max_side, " pixels")
+    height = _integer(params, "h", DEFAULT_SIZE, "image size: the height", limits.min_side, limits.max_side, " pixels")
+    step = _number(params, "step", limits.default_step, "the sample step (world units)", low=limits.min_step,
+                   high=limits.max_step)
+    shading = _flag(params, "shading", False)
+    bg_text = params.get("bg")
+    background = (0.0, 0.0, 0.0)
+    if bg_text is not None and bg_text.strip() != "":
+        rgb = _numbers(bg_text, "bg", "expected r,g,b with components in [0, 1]")
+        if len(rgb) != 3 or not all(0.0 <= c <= 1.0 for c in rgb):
+            raise ParameterError(f"bg: expected r,g,b with components in [0, 1], got {bg_text!r}")
+        background = (rgb[0], rgb[1], rgb[2])
+    view = View(t, ts, tt, az, el, zoom, fov, colormap, opacity, value_range, scale, width, height, step, shading, background)
+    # The transfer function checks the colour map, the points and the range now, with messages
+    # that name them ("unknown colour map 'virdis'; did you mean viridis?").
+    view.transfer_function()
+    return view
+
+
+def parse_frame_request(params: Mapping[str, str], limits: Limits) -> FrameRequest:
+    unknown = sorted(set(params) - set(VIEW_KEYS) - set(REQUEST_KEYS))
+    if unknown:
+        raise ParameterError(f"unknown parameter {unknown[0]!r}; known: {', '.join(VIEW_KEYS + REQUEST_KEYS)}")
+    view = parse_view(params, limits)
+    session = params.get("sid") or "default"
+    if not _SESSION_ID.fullmatch(session):
+        raise ParameterError("sid: a session id is 1 to 64 letters, digits, '-' or '_'")
+    fmt = (params.get("fmt") or "jpeg").strip().lower()
+    if fmt == "jpg":
+        fmt = "jpeg"
+    if fmt not in ("jpeg", "png"):
+        raise ParameterError(f"fmt: choose jpeg or png, got {fmt!r}")
+    quality = _integer(params, "q", 85, "the JPEG quality", 1, 100)
+    ahead = _integer(params, "ahead", 2, "the number of steps to render ahead", 0, MAX_AHEAD)
+    preview = _flag(params, "preview", False)
+    return FrameRequest(view, session, fmt, quality, 0 if preview else ahead, preview)
+
+
+def check_known(params: Mapping[str, Any], allowed: tuple[str, ...]) -> None:
+    unknown = sorted(set(params) - set(allowed))
+    if unknown:
+        raise ParameterError(f"unknown parameter {unknown[0]!r}; known: {', '.join(allowed)}")

@@ -1,0 +1,307 @@
+"""The viewer's HTTP API, against a real server on a loopback port: frames equal the Python
+API's at the same view, malformed requests get a 4xx that names the parameter and the server
+keeps serving, sessions keep their own views, and the command stops cleanly on Ctrl-C."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+
+import httpx
+import imageio.v3 as iio
+import numpy as np
+import pytest
+
+import tspvol
+from tspvol.server import bind, create_app, running
+from tspvol.server.view import View
+
+STEPS = 4
+SIZE = "w=48&h=40"
+
+
+@pytest.fixture(scope="module")
+def data():
+    return tspvol.datasets.shock_wave(nx=64, ny=16, nz=16, steps=STEPS)
+
+
+@pytest.fixture(scope="module")
+def tree(data):
+    return tspvol.build(data, brick=16, progress=False)
+
+
+@pytest.fixture(scope="module")
+def server(tree, data):
+    with running(create_app(tree, data=data, title="tiny shock", times=[0.5 * t for t in range(STEPS)])) as url:
+        with httpx.Client(base_url=url, timeout=30) as client:
+            yield client
+
+
+def frame(client, query: str):
+    r = client.get(f"/api/frame?{query}")
+    assert r.status_code == 200, r.text
+    return iio.imread(r.content), json.loads(r.headers["x-tspvol-frame"])
+
+
+def expected(tree, query: str) -> np.ndarray:
+    """The 8-bit frame the Python API renders for the view ``query`` describes."""
+    params = dict(p.split("=", 1) for p in query.split("&"))
+    view_params = {k: v for k, v in params.items() if k in ("t", "ts", "tt", "az", "el", "zoom", "fov", "cmap", "op",
+                                                            "range", "scale", "w", "h", "step", "shading", "bg")}
+    from tspvol.server.view import Limits, parse_view
+
+    v: View = parse_view(view_params, Limits(steps=tree.steps))
+    r = tspvol.Renderer(tree, v.width, v.height, v.camera(tree), v.transfer_function(), step=v.step, shading=v.shading)
+    return r.render(v.t, v.spatial_tol, v.temporal_tol).to_uint8(v.background)
+
+
+# ----------------------------------------------------------------------------- good requests
+def test_info_describes_the_data(server, tree, data):
+    info = server.get("/api/info").json()
+    assert info["shape"] == list(data.shape) and info["steps"] == STEPS
+    assert info["title"] == "tiny shock" and info["times"] == [0.0, 0.5, 1.0, 1.5]
+    assert info["value_range"] == pytest.approx(list(tree.value_range))
+    hist = info["histogram"]
+    assert len(hist["edges"]) == len(hist["counts"]) + 1
+    assert hist["source"] == "data, every step" and sum(hist["counts"]) == data.size
+    assert np.array_equal(hist["counts"], np.histogram(data, bins=np.array(hist["edges"]))[0])
+    assert "viridis" in info["colormaps"] and "gray" in info["all_colormaps"]
+    assert info["defaults"]["tt"] == "0.01" and info["defaults"]["w"] == "384"
+
+
+def test_page_and_its_files_are_served_locally(server):
+    page = server.get("/")
+    assert page.status_code == 200 and "text/html" in page.headers["content-type"]
+    for name in ("static/app.js", "static/style.css"):
+        assert f'"{name}"' in page.text
+        r = server.get("/" + name)
+        assert r.status_code == 200 and len(r.content) > 1000
+        # everything the page needs comes from this server: no CDN, no remote fonts
+        assert not re.search(r"https?://", r.text), name
+    assert not re.search(r"(src|href)=\"(https?:)?//", page.text)
+
+
+def test_frame_equals_the_python_api(server, tree):
+    query = f"sid=same&t=2&ts=0&tt=0.01&az=40&el=10&zoom=1.2&cmap=magma&op=1.05:0,3.8:0.2&range=1,3.8&{SIZE}&fmt=png"
+    image, meta = frame(server, query)
+    assert image.shape == (40, 48, 3)
+    assert np.array_equal(image, expected(tree, query))
+    assert meta["t"] == 2 and meta["time"] == 1.0 and (meta["width"], meta["height"]) == (48, 40)
+    assert meta["items_data"] + meta["items_mean"] > 0 and meta["ms"] > 0
+
+
+def test_jpeg_frames_have_the_requested_size(server, tree):
+    image, meta = frame(server, "sid=jpeg&t=1&w=64&h=24&q=95")
+    assert image.shape == (24, 64, 3)
+    assert np.abs(image.astype(int) - expected(tree, "t=1&w=64&h=24")).mean() < 3  # JPEG, not exact
+
+
+def test_scrubbing_reuses_and_a_new_camera_drops(server):
+    _, first = frame(server, f"sid=scrub&t=0&tt=1&{SIZE}&ahead=0")
+    _, scrub = frame(server, f"sid=scrub&t=1&tt=1&{SIZE}&ahead=0")
+    assert scrub["dropped"] is None
+    assert scrub["images_reused"] > 0 and scrub["images_reused"] == first["images_rendered"]
+    _, turned = frame(server, f"sid=scrub&t=1&tt=1&{SIZE}&az=80&ahead=0")
+    assert turned["dropped"]["changed"] == ["camera"] and turned["dropped"]["images"] > 0
+    assert turned["images_reused"] == 0
+    _, recoloured = frame(server, f"sid=scrub&t=1&tt=1&{SIZE}&az=80&cmap=gray&ahead=0")
+    assert recoloured["dropped"]["changed"] == ["transfer function"]
+
+
+def test_playback_is_rendered_ahead(server):
+    _, first = frame(server, f"sid=ahead&t=0&tt=0&{SIZE}&ahead=2")
+    assert not first["ahead"]
+    time.sleep(0.5)  # the background job renders steps 1 and 2 after the response
+    served = [frame(server, f"sid=ahead&t={t}&tt=0&{SIZE}&ahead=2")[1] for t in (1, 2)]
+    assert [m["t"] for m in served] == [1, 2]
+    assert all(m["ahead"] for m in served), served
+    assert all(m["wait_ms"] < first["ms"] + 50 for m in served)
+
+
+def test_error_against_the_exact_frame(server, tree):
+    query = f"sid=err&t=3&tt=1&{SIZE}&fmt=png"
+    approx, _ = frame(server, query)
+    r = server.get(f"/api/error?{query}")
+    assert r.status_code == 200, r.text
+    e = r.json()
+    exact = expected(tree, f"t=3&tt=0&{SIZE}")
+    diff = (approx.astype(float) - exact) / 255
+    assert e["t"] == 3 and e["temporal_tol"] == 1
+    assert e["rmse"] == pytest.approx(math.sqrt((diff ** 2).mean()), rel=1e-9) and e["rmse"] > 0
+    assert e["max_abs"] == pytest.approx(np.abs(diff).max())
+    assert e["psnr_db"] == pytest.approx(-20 * math.log10(e["rmse"]))
+    same = server.get(f"/api/error?sid=err&t=3&ts=0&tt=0&{SIZE}").json()
+    assert same["rmse"] == 0 and same["psnr_db"] is None
+
+
+# ----------------------------------------------------------------------------- bad requests
+BAD_REQUESTS = [
+    # a bad step
+    ("t=4", "t: step 4 is out of range: the series has steps 0 to 3"),
+    ("t=-1", "t: step -1 is out of range"),
+    ("t=1.5", "t: the step must be an integer, got '1.5'"),
+    ("t=abc", "t: the step must be an integer"),
+    # bad numbers
+    ("ts=-0.1", "ts: the spatial tolerance must be >= 0"),
+    ("tt=nan", "tt: the temporal tolerance must be a finite number"),
+    ("az=left", "az: the azimuth (degrees) must be a number, got 'left'"),
+    ("el=95", "el: the elevation (degrees) must be <= 90"),
+    ("zoom=0", "zoom: the zoom factor must be >= 0.01"),
+    ("fov=180", "fov: the field of view (degrees) must be <= 179"),
+    ("step=0", "step: the sample step (world units) must be >="),
+    ("step=1e-9", "step: the sample step (world units) must be >="),
+    ("bg=1,1", "bg: expected r,g,b"),
+    ("q=0", "q: the JPEG quality must be 1 to 100"),
+    ("ahead=99", "ahead: the number of steps to render ahead must be 0 to 8"),
+    ("w=12.5", "w: image size: the width must be an integer"),
+    # an unknown colour map, a bad transfer function
+    ("cmap=virdis", "unknown colour map 'virdis'; did you mean viridis"),
+    ("op=1:0,x", "op: opacity points must be value:alpha pairs"),
+    ("op=3:0,1:0.1", "opacity points must be in ascending order"),
+    ("op=1:2", "alpha in [0, 1]"),
+    ("range=3,1", "range must have low < high"),
+    ("scale=log&range=-1,2", "a log scale needs a range with low > 0"),
+    ("scale=cubic", "scale: choose linear or log"),
+    # a huge image
+    ("w=100000", "w: image size: the width must be 8 to 2048 pixels, got 100000"),
+    ("w=64&h=50000", "h: image size: the height must be 8 to 2048 pixels, got 50000"),
+    # the request itself
+    ("colour=red", "unknown parameter 'colour'"),
+    ("t=1&t=2", "t: given more than once"),
+    ("sid=" + "x" * 65, "sid: a session id is 1 to 64"),
+    ("fmt=gif", "fmt: choose jpeg or png"),
+]
+
+
+def _bad(query: str) -> str:
+    return query if query.startswith("sid=") else f"sid=bad&{query}"
+
+
+@pytest.mark.parametrize("query, message", BAD_REQUESTS, ids=[q[:24] for q, _ in BAD_REQUESTS])
+def test_a_malformed_frame_request_gets_400_and_a_message(server, query, message):
+    r = server.get(f"/api/frame?{_bad(query)}")
+    assert r.status_code == 400
+    assert r.headers["content-type"] == "application/json"
+    assert message in r.json()["error"]
+    e = server.get(f"/api/error?{_bad(query)}")  # the same checks
+    assert e.status_code == 400 and message in e.json()["error"]
+
+
+def test_the_server_keeps_serving_after_bad_requests(server):
+    for query, _ in BAD_REQUESTS:
+        assert server.get(f"/api/frame?{_bad(query)}").status_code == 400
+    assert server.get("/api/colormap?name=nope").status_code == 400
+    assert server.get("/api/colormap?name=gray&n=1").status_code == 400
+    assert server.get("/api/nothing").status_code == 404
+    assert server.get("/api/nothing").json() == {"error": "Not Found"}
+    image, meta = frame(server, f"sid=bad&t=3&{SIZE}")
+    assert image.shape == (40, 48, 3) and meta["t"] == 3
+
+
+def test_a_refused_view_leaves_the_session_as_it_was():
+    """The camera is applied before the core refuses the colour scale; the session must not
+    keep the half-applied view."""
+    signed = tspvol.datasets.shock_wave(nx=32, ny=8, nz=8, steps=2) - 2.0  # values on both sides of 0
+    tree = tspvol.build(signed, brick=8, progress=False)
+    with running(create_app(tree)) as url, httpx.Client(base_url=url) as c:
+        good = f"sid=s&t=1&{SIZE}&fmt=png&ahead=0"
+        before = iio.imread(c.get(f"/api/frame?{good}").content)
+        r = c.get(f"/api/frame?{good}&az=100&scale=log")
+        assert r.status_code == 400
+        assert "a log scale over data with values <= 0 needs an explicit range" in r.json()["error"]
+        r = c.get(f"/api/frame?{good}")
+        assert np.array_equal(iio.imread(r.content), before)
+        assert json.loads(r.headers["x-tspvol-frame"])["dropped"] is None
+        turned = c.get(f"/api/frame?{good}&az=100")
+        assert json.loads(turned.headers["x-tspvol-frame"])["dropped"]["changed"] == ["camera"]
+
+
+# ----------------------------------------------------------------------------- sessions
+def test_two_clients_views_do_not_leak(server, tree):
+    view_a = f"cmap=inferno&az=0&el=10&{SIZE}&tt=1&fmt=png&ahead=0"
+    view_b = f"cmap=viridis&az=90&el=30&zoom=1.5&{SIZE}&tt=1&fmt=png&ahead=0"
+    first = {}
+    for t in range(STEPS):  # interleaved, as two tabs playing at once
+        for sid, view in (("tab-a", view_a), ("tab-b", view_b)):
+            query = f"sid={sid}&t={t}&{view}"
+            image, meta = frame(server, query)
+            assert np.array_equal(image, expected(tree, query)), (sid, t)
+            assert meta["dropped"] is None  # the other tab never changed this tab's renderer
+            if t == 0:
+                first[sid] = meta
+            elif meta["images_reused"] == 0:
+                pytest.fail(f"{sid} step {t}: its reusable images were lost")
+    a, _ = frame(server, f"sid=tab-a&t=0&{view_a}")
+    b, _ = frame(server, f"sid=tab-b&t=0&{view_b}")
+    assert np.abs(a.astype(int) - b).mean() > 5  # really different views
+
+
+def test_sessions_are_bounded_least_recently_used_first(tree):
+    with running(create_app(tree, max_sessions=2, memory_budget="32MB")) as url, httpx.Client(base_url=url) as c:
+        for sid in ("one", "two", "three"):
+            assert c.get(f"/api/frame?sid={sid}&{SIZE}").status_code == 200
+        status = c.get("/api/status").json()
+        assert status["sessions"] == 2 and status["evicted"] == 1 and status["max_sessions"] == 2
+        # the dropped page keeps working: its next frame makes it a new session
+        assert c.get(f"/api/frame?sid=one&t=1&{SIZE}").status_code == 200
+        assert c.get("/api/status").json()["evicted"] == 2
+
+
+# ----------------------------------------------------------------------------- the command
+def _serve(*args: str) -> subprocess.Popen:
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    return subprocess.Popen([sys.executable, "-m", "tspvol.cli", "serve", *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=env)
+
+
+def test_a_store_is_served(tmp_path, data, tree):
+    store = tmp_path / "tiny.tspvol"
+    tspvol.build(data, store, brick=16, progress=False)
+    with running(create_app(tspvol.open(store))) as url, httpx.Client(base_url=url) as c:
+        hist = c.get("/api/info").json()["histogram"]
+        assert hist["source"] == "data, every step"  # read back through the store's bricks
+        assert np.array_equal(hist["counts"], np.histogram(data, bins=np.array(hist["edges"]))[0])
+        query = f"t=2&tt=0.01&{SIZE}&fmt=png"
+        image, meta = frame(c, query)
+        assert np.array_equal(image, expected(tree, query))
+        assert meta["bricks_loaded"] > 0
+
+
+def test_serve_stops_cleanly_on_ctrl_c(tmp_path, data):
+    store = tmp_path / "store"
+    tspvol.build(data, store, brick=16, progress=False)
+    proc = _serve(str(store), "--port", "0", "--no-progress")
+    try:
+        line = proc.stdout.readline()
+        url = re.search(r"http://\S+/", line)
+        assert url, line + proc.stderr.read()
+        r = httpx.get(url.group(0) + "api/frame?t=2&w=32&h=32", timeout=30)
+        assert r.status_code == 200 and json.loads(r.headers["x-tspvol-frame"])["t"] == 2
+        assert httpx.get(url.group(0) + "api/frame?t=9", timeout=30).status_code == 400
+        assert httpx.get(url.group(0) + "api/status", timeout=30).json()["sessions"] == 1
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err
+    assert "Traceback" not in err and "error" not in err.lower(), err
+    assert "stopped" in out
+
+
+def test_serve_refuses_a_port_in_use():
+    sock = bind("127.0.0.1", 0)
+    try:
+        port = sock.getsockname()[1]
+        proc = _serve("shock_wave:32x8x8x3", "--port", str(port))
+        out, err = proc.communicate(timeout=30)
+    finally:
+        sock.close()
+    assert proc.returncode == 2
+    assert err.strip() == f"error: port {port} on 127.0.0.1 is in use; choose another with --port"

@@ -168,7 +168,9 @@ class Metric(str, Enum):
     cov = "cov"
 
 
-INPUT_HELP = f"A data set, optionally sized: {describe_inputs()}; or a .npy file holding a (T, nz, ny, nx) array."
+INPUT_HELP = (f"A data set, optionally sized: {describe_inputs()}; or input files: a .npy file holding a "
+              "(T, nz, ny, nx) array, a directory or glob of per-step .npy or raw files, a NetCDF/HDF5/Zarr "
+              "file (PATH:VARIABLE), or a VTK .pvd series or .vti files.")
 PROGRESS_HELP = "Show progress bars on stderr (default: when stderr is a terminal)."
 
 
@@ -214,10 +216,7 @@ def render(
     tf = tspvol.TransferFunction(colormap, points, range=lo_hi, scale=scale.value)
     show = _show_progress(progress)
 
-    data = _load(input, show)
-    _check_step(t, data.shape[0])
-    tree = tspvol.build(data, brick=brick, metric=metric.value, progress=show)
-    del data
+    tree, _, _ = _tree_of(input, brick, metric.value, show, check_step=t)
     camera = tspvol.Camera.orbit(tree, azimuth=azimuth, elevation=elevation, zoom=zoom, fov=fov)
     renderer = tspvol.Renderer(tree, width, height, camera, tf, step=step, shading=shading, background=bg,
                                memory_budget=memory_budget, threads=threads)
@@ -245,6 +244,35 @@ def frame_summary(frame, reference: bool, spatial_tol: float, temporal_tol: floa
 DEFAULT_INFO_TOLERANCES = ["0:0", "0:0.01", "0.01:0", "0.05:0.05"]
 
 
+@app.command("build", short_help="Build a tree from INPUT and write it to a store.")
+def build_store(
+    input: str = typer.Argument(..., metavar="INPUT", help=INPUT_HELP, show_default=False),
+    out: Path = typer.Option(..., "--out", "-o", help="The store to write (a directory; replaced if it is a store).", show_default=False),
+    brick: int = typer.Option(32, help="Leaf brick size of the tree (a power of two, 8 to 128)."),
+    metric: Metric = typer.Option(Metric.range, help="Error metric: range (fraction of the data range) or cov (the paper's)."),
+    var: Optional[str] = typer.Option(None, "--var", help="Variable to read from a NetCDF/HDF5/Zarr/VTK input.", show_default=False),
+    time_dim: Optional[str] = typer.Option(None, "--time-dim", help="Name of the time dimension (default: the time-like or first one).", show_default=False),
+    shape: Optional[str] = typer.Option(None, "--shape", metavar="NZ,NY,NX", help="Shape of each raw file's step.", show_default=False),
+    dtype: Optional[str] = typer.Option(None, "--dtype", help="Data type of raw files, such as float32 or '<i2'.", show_default=False),
+    progress: Optional[bool] = typer.Option(None, "--progress/--no-progress", help=PROGRESS_HELP, show_default=False),
+) -> None:
+    """Build the TSP tree of INPUT, reading it one step at a time, and write the tree and its
+    bricks to a store that `tspvol render/serve/animate` and `tspvol.open` read. The store
+    appears only when complete; a refused or interrupted build leaves nothing behind."""
+    import tspvol
+
+    options = {"var": var, "time_dim": time_dim, "dtype": dtype,
+               "shape": None if shape is None else tuple(int(v) for v in parse_numbers(shape, 3, "'--shape'", "64,64,128"))}
+    show = _show_progress(progress)
+    data = load_input(input, **{k: v for k, v in options.items() if v is not None})
+    clock = time.perf_counter()
+    tree = tspvol.build(data, str(out), brick=brick, metric=metric.value, progress=show)
+    seconds = time.perf_counter() - clock
+    mb = tree.data_nbytes / 1e6
+    print(f"wrote {out}: {tree.shape[0]} steps of {tree.shape[3]} x {tree.shape[2]} x {tree.shape[1]}, "
+          f"{tree.summary()['leaves']} bricks a step, {mb:.1f} MB of float32 in {seconds:.1f} s ({mb / max(seconds, 1e-9):.0f} MB/s)")
+
+
 @app.command(short_help="Build the tree and print its summary.")
 def info(
     input: str = typer.Argument(..., metavar="INPUT", help=INPUT_HELP, show_default=False),
@@ -266,11 +294,9 @@ def info(
         if ts < 0 or tt < 0:  # as the renderer, but before the build rather than after it
             raise typer.BadParameter(f"tolerances must be >= 0, got {ts:g}:{tt:g}", param_hint="'--tol'")
     show = _show_progress(progress)
-    data = _load(input, show)
     clock = time.perf_counter()
-    tree = tspvol.build(data, brick=brick, metric=metric.value, progress=show)
+    tree, _, _ = _tree_of(input, brick, metric.value, show)
     build_s = time.perf_counter() - clock
-    del data
 
     console = Console()
     console.print(summary_table(tree.summary(), build_s, input))
@@ -359,7 +385,7 @@ def _print_demo_summary(report: dict, out: Path) -> None:
 
 
 # ----------------------------------------------------------------------------- trees from INPUT
-def _tree_of(spec: str, brick: int, metric: str, show: bool):
+def _tree_of(spec: str, brick: int, metric: str, show: bool, check_step: Optional[int] = None):
     """The tree INPUT names, with the array it was built from (None for a store) and the
     physical time of each step when the input has them. A directory is opened as a store when
     it is one, else read as input files."""
@@ -379,9 +405,13 @@ def _tree_of(spec: str, brick: int, metric: str, show: bool):
                 raise TspvolError(f"{spec!r} is neither a tspvol store ({store_error}) "
                                   f"nor input files ({input_error})") from None
         else:
+            if check_step is not None:
+                _check_step(check_step, tree.steps)
             return tree, None, _times(tree, tree.steps)
     else:
         data = _load(spec, show)
+    if check_step is not None:
+        _check_step(check_step, data.shape[0])
     tree = tspvol.build(data, brick=brick, metric=metric, progress=show)
     times = _times(tree, tree.steps) or _times(data, tree.steps)
     return tree, (data if isinstance(data, np.ndarray) else None), times

@@ -207,10 +207,10 @@ fn write_tables(path: &Path, fs: &Arc<FilesystemStore>, tree: &Tree) -> Result<(
     let ranges: Vec<f32> = tree.padded_range.iter().flatten().copied().collect();
     let n = tree.octree.nodes.len() as u64;
     let leaves = tree.octree.leaves.len() as u64;
-    write_table(path, fs, "/nodes", vec![n, 9], nodes, &["node", "column"])?;
-    write_table(path, fs, "/spans", vec![spans as u64, 2], span_table, &["span", "column"])?;
-    write_table(path, fs, "/stats", vec![n, spans as u64, 5], stats, &["node", "span", "column"])?;
-    write_table(path, fs, "/padded_range", vec![leaves, tree.steps as u64, 2], ranges, &["leaf", "t", "column"])
+    write_table(path, fs, "/nodes", vec![n, 9], nodes, &["node", "node_field"])?;
+    write_table(path, fs, "/spans", vec![spans as u64, 2], span_table, &["span", "bound"])?;
+    write_table(path, fs, "/stats", vec![n, spans as u64, 5], stats, &["node", "span", "stat"])?;
+    write_table(path, fs, "/padded_range", vec![leaves, tree.steps as u64, 2], ranges, &["leaf", "t", "bound"])
 }
 
 /// Element types of the tables, each with a fill value that no table holds (a chunk equal to

@@ -76,6 +76,7 @@ def plot(results: dict[str, dict], path: Path) -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import matplotlib.ticker
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.4), sharey=False)
     for ax, kind, title in ((axes[0], "spatial", "spatial tolerance (one step, cold cache)"),
@@ -92,7 +93,11 @@ def plot(results: dict[str, dict], path: Path) -> None:
                                 color=line.get_color())
                     last = xi
         ax.set_xlabel(f"PSNR against the reference renderer, dB (>= {PSNR_CAP:g} drawn at {PSNR_CAP:g})")
-        ax.set_ylabel("speed-up over tolerance 0")
+        ax.set_ylabel("speed-up over tolerance 0 (log scale)")
+        ax.set_yscale("log")
+        ax.set_yticks([0.5, 1, 2, 5, 10, 20, 50])
+        ax.get_yaxis().set_major_formatter(matplotlib.ticker.FormatStrFormatter("%g"))
+        ax.get_yaxis().set_minor_formatter(matplotlib.ticker.NullFormatter())
         ax.set_title(title, fontsize=10)
         ax.invert_xaxis()
         ax.grid(alpha=0.3)

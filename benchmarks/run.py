@@ -68,14 +68,15 @@ def main() -> None:
     results: dict = {"date": dt.date.today().isoformat(), "machine": machine(), "tspvol": getattr(tspvol, "__version__", "?"),
                      "load_start": load_average(), "quick": args.quick, "datasets": {}}
     cached = simdata.load()
-    results["commands"] = (["make bench-peers"] if not args.quick and not args.no_peers else []) + \
-                          (["make bench-data"] if cached is not None and not args.quick else []) + [command]
 
     log("ceiling: memory bandwidth")
     bw = ceiling.bandwidth(128 if args.quick else 512, 3 if args.quick else 5)
     log("peers: one step, then the shock animation")
     only = () if args.no_peers else None
     results["peers"] = peers.run(args.quick, only)
+    ran = any(p["ok"] for part in results["peers"].values() for p in part["peers"].values())
+    results["commands"] = (["make bench-peers"] if ran else []) + \
+                          (["make bench-data"] if cached is not None and not args.quick else []) + [command]
     results["ceiling"] = {"bandwidth": bw, "cores": cpu_count(), "limits": limits(bw, results["peers"]["single"])}
 
     series = {name: tables.make(name, args.quick) for name in tables.DATASETS}

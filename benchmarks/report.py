@@ -9,6 +9,7 @@ from pathlib import Path
 from common import ROOT, fmt_psnr
 from peers import PEERS
 from tables import DATASETS
+import viewer
 
 DIFFERENCES = [
     ("sample placement",
@@ -321,6 +322,9 @@ def write(results: dict, path: Path) -> None:
               "speed-ups are against tolerance 0 in the same sweep.", "",
               f"![speed-up against PSNR]({_link(results['plot'])})", ""]
     lines += _sweep(results["sweep"])
+
+    if "viewer" in results:
+        lines += viewer.markdown(results["viewer"])
 
     lines += ["## The paper's tables", "",
               f"Shen, Chiang and Ma (1999), section 4, on the built-in data sets at {sizes}, 300 x 300 (the paper's "

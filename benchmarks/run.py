@@ -33,6 +33,7 @@ import report  # noqa: E402
 import simdata  # noqa: E402
 import sweep  # noqa: E402
 import tables  # noqa: E402
+import viewer  # noqa: E402
 from common import RESULTS, ROOT, cpu_count, finite_or_str, load_average, machine  # noqa: E402
 
 
@@ -102,6 +103,9 @@ def main() -> None:
     plot = args.out / ("quick_error_vs_speed.png" if args.quick else "error_vs_speed.png")
     sweep.plot(results["sweep"], plot)
     results["plot"] = str(plot.resolve())
+
+    log("viewer: playback")
+    results["viewer"] = viewer.playback(args.quick)
 
     results["seconds"] = time.perf_counter() - started
     results["load_end"] = load_average()

@@ -356,7 +356,9 @@ def _build_store(data, path, brick, metric, spacing, origin, progress) -> Tree:
         times = getattr(reader, "times", None)
         if times is not None:
             attributes["times"] = [float(v) for v in np.asarray(times)]
-        core = writer.finish(json.dumps(attributes), update)
+        writer.finish(json.dumps(attributes), update)
+        # Opened (and so checked) before it replaces anything at the target path.
+        _core.CoreTree.open(partial)
         _replace(partial, path)
     except BaseException:
         # Ctrl-C, a bad step, a full disk: nothing half-written stays behind.

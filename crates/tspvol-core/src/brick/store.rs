@@ -60,7 +60,14 @@ pub struct StoreWriter {
     octree: Octree,
     written: Vec<bool>,
     value_range: [f32; 2],
+    /// Threads that write chunks: the file system store syncs every chunk file before
+    /// returning, so writes wait on the disk far more than on the CPU; more writers than cores
+    /// keep the disk busy.
+    writers: rayon::ThreadPool,
 }
+
+/// Chunk writers per store build (see `StoreWriter::writers`).
+const WRITER_THREADS: usize = 8;
 
 impl StoreWriter {
     /// Starts a store in the empty or missing directory `path`.
@@ -99,6 +106,11 @@ impl StoreWriter {
             octree,
             written: vec![false; steps],
             value_range: [f32::INFINITY, f32::NEG_INFINITY],
+            writers: rayon::ThreadPoolBuilder::new()
+                .num_threads(WRITER_THREADS.max(rayon::current_num_threads()))
+                .thread_name(|i| format!("tspvol-store-writer-{i}"))
+                .build()
+                .map_err(|e| Error::Store(format!("cannot start the store writers: {e}")))?,
         })
     }
 
@@ -125,7 +137,7 @@ impl StoreWriter {
         let octree = &self.octree;
         let bricks = &self.bricks;
         let path = &self.path;
-        octree.leaves.par_iter().enumerate().try_for_each(|(leaf, &id)| {
+        self.writers.install(|| octree.leaves.par_iter().enumerate().try_for_each(|(leaf, &id)| {
             let node = &octree.nodes[id as usize];
             let brick = Brick::read(&view, t, node.lo, node.hi)?;
             let mut chunk = vec![0.0f32; side * side * side];
@@ -140,7 +152,7 @@ impl StoreWriter {
             bricks
                 .store_chunk(&[leaf as u64, t as u64, 0, 0, 0], chunk)
                 .map_err(|e| store_err(path, format!("cannot write the brick of leaf {leaf} at step {t}"), e))
-        })?;
+        }))?;
         self.value_range = [self.value_range[0].min(lo), self.value_range[1].max(hi)];
         self.written[t] = true;
         Ok(())

@@ -355,3 +355,42 @@ if __name__ == "__main__":
         print(json.dumps(out))
     else:
         main()
+
+
+def markdown(result: dict) -> list[str]:
+    """The out-of-core section of BENCHMARKS.md."""
+    h = result["headline"]
+    t9 = result["table9"]
+    shape = t9["shape"]
+    lines = ["## Out of core: bricks from a store under a memory budget", "",
+             f"**The paper's Table 9**: a {shape[3]} x {shape[2]} x {shape[1]} shock, {shape[0]} steps, "
+             f"{t9['brick']}^3 bricks ({t9['leaves']} leaves), metric {t9['metric']}, temporal tolerance "
+             f"{t9['temporal_tol']:g}, written to a store and rendered in order from it ({t9['image']} x {t9['image']}, "
+             "read-ahead off, cold cache):", "",
+             "| step | " + " | ".join(str(i) for i in range(len(h["table9_bricks_loaded"]))) + " |",
+             "|---|" + "---|" * len(h["table9_bricks_loaded"]),
+             "| bricks loaded | " + " | ".join(str(b) for b in h["table9_bricks_loaded"]) + " |",
+             "| % of leaves | " + " | ".join(f"{p:.1f}%" for p in h["table9_percent_of_leaves"]) + " |",
+             "| render ms | " + " | ".join(f"{m:.0f}" for m in h["table9_render_ms"]) + " |",
+             "| paper: bricks (%) | 561 (100%) | 73 (13.0%) | 75 (13.3%) | 72 (12.8%) |", "",
+             "Step 2 starts the time span [2, 3]: the binary time tree makes every brick whose data changed over "
+             "[0, 3] load again there (a DATA item over [a, b] is drawn from step a).", "",
+             f"Build throughput for that series: {h['table9_build_store_mb_per_s']:.0f} MB/s of raw float32 into a "
+             f"store, {h['table9_build_memory_mb_per_s']:.0f} MB/s in memory.", ""]
+    if "renders" in h:
+        big = result["larger_than_budget"]
+        s = h["series"]
+        lines += [f"**A series larger than memory**: {s[3]} x {s[2]} x {s[1]} x {s[0]} steps float32 "
+                  f"({big['raw_gb']:.1f} GB), synthesised step by step by a reader and built into a store at "
+                  f"{h['series_build_mb_per_s']:.0f} MB/s (peak RSS of the build {h['series_build_peak_rss_mb']:.0f} MB), "
+                  f"then rendered over all steps in a process of its own with `memory_budget=\"{big['memory_budget']}\"` "
+                  "(the store's pages dropped from the page cache first; peak RSS from `/usr/bin/time -v`; stall is "
+                  "the time workers waited on brick reads, summed over workers):", "",
+                  "| read-ahead | between frames | peak RSS MB (limit) | stall ms/frame mean / median / max | frame ms mean |",
+                  "|---|---|---|---|---|"]
+        for r in h["renders"]:
+            lines.append(f"| {'on' if r['prefetch'] else 'off'} | {r['display_interval_s']:g} s | "
+                         f"{r['peak_rss_mb']:.0f} ({r['rss_limit_mb']:.0f}) | {r['stall_ms_mean']:.1f} / "
+                         f"{r['stall_ms_median']:.1f} / {r['stall_ms_max']:.0f} | {r['frame_ms_mean']:.1f} |")
+        lines.append("")
+    return lines

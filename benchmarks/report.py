@@ -9,6 +9,7 @@ from pathlib import Path
 from common import ROOT, fmt_psnr
 from peers import PEERS
 from tables import DATASETS
+import out_of_core
 import viewer
 
 DIFFERENCES = [
@@ -323,6 +324,8 @@ def write(results: dict, path: Path) -> None:
               f"![speed-up against PSNR]({_link(results['plot'])})", ""]
     lines += _sweep(results["sweep"])
 
+    if "out_of_core" in results:
+        lines += out_of_core.markdown(results["out_of_core"])
     if "viewer" in results:
         lines += viewer.markdown(results["viewer"])
 

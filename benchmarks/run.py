@@ -33,6 +33,7 @@ import report  # noqa: E402
 import simdata  # noqa: E402
 import sweep  # noqa: E402
 import tables  # noqa: E402
+import out_of_core  # noqa: E402
 import viewer  # noqa: E402
 from common import RESULTS, ROOT, cpu_count, finite_or_str, load_average, machine  # noqa: E402
 
@@ -103,6 +104,9 @@ def main() -> None:
     plot = args.out / ("quick_error_vs_speed.png" if args.quick else "error_vs_speed.png")
     sweep.plot(results["sweep"], plot)
     results["plot"] = str(plot.resolve())
+
+    log("out of core: Table 9 and a series larger than the budget")
+    results["out_of_core"] = out_of_core.main(["--quick"] if args.quick else [])
 
     log("viewer: playback")
     results["viewer"] = viewer.playback(args.quick)

@@ -357,6 +357,11 @@ if __name__ == "__main__":
         main()
 
 
+def _size(image) -> str:
+    w, h = image if isinstance(image, (list, tuple)) else (image, image)
+    return f"{w} x {h}"
+
+
 def markdown(result: dict) -> list[str]:
     """The out-of-core section of BENCHMARKS.md."""
     h = result["headline"]
@@ -365,7 +370,7 @@ def markdown(result: dict) -> list[str]:
     lines = ["## Out of core: bricks from a store under a memory budget", "",
              f"**The paper's Table 9**: a {shape[3]} x {shape[2]} x {shape[1]} shock, {shape[0]} steps, "
              f"{t9['brick']}^3 bricks ({t9['leaves']} leaves), metric {t9['metric']}, temporal tolerance "
-             f"{t9['temporal_tol']:g}, written to a store and rendered in order from it ({t9['image']} x {t9['image']}, "
+             f"{t9['temporal_tol']:g}, written to a store and rendered in order from it ({_size(t9['image'])}, "
              "read-ahead off, cold cache):", "",
              "| step | " + " | ".join(str(i) for i in range(len(h["table9_bricks_loaded"]))) + " |",
              "|---|" + "---|" * len(h["table9_bricks_loaded"]),

@@ -152,7 +152,7 @@ impl March<'_> {
         let dir: [[f32; 4]; 3] = std::array::from_fn(|a| std::array::from_fn(|l| rays[l].dir[a]));
         // Idle lanes sample a position known to be inside the block (its first own voxel), so
         // that all four loads stay in bounds; their results are discarded.
-        let safe: [f32; 3] = std::array::from_fn(|a| (block_base(&block)[a] + 1) as f32);
+        let safe: [f32; 3] = std::array::from_fn(|a| (block.base()[a] + 1) as f32);
         let mut c = *acc;
         let mut taken = 0u64;
         for k in first..=last {
@@ -186,10 +186,6 @@ impl March<'_> {
         *acc = c;
         taken
     }
-}
-
-fn block_base(block: &VoxelBlock<'_>) -> [i32; 3] {
-    block.base()
 }
 
 /// What the march accumulates over `n` samples of one constant classified value `sample`

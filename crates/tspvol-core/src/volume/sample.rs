@@ -25,6 +25,7 @@ impl<'a> VoxelBlock<'a> {
     }
 
     /// True when every voxel read by `value` and `gradient` around `p` is inside the block.
+    #[cfg(test)]
     pub fn covers(&self, p: [f32; 3], with_gradient: bool) -> bool {
         let reach = if with_gradient { 1.0 } else { 0.0 };
         (0..3).all(|a| {

@@ -148,7 +148,7 @@ def test_value_that_overflows_float32_is_refused(data):
     bad = data.astype(np.float64)
     bad[1, 2, 3, 4] = 1e39
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # numpy's overflow-in-cast warning
+        warnings.simplefilter("error", RuntimeWarning)  # the error says it all; no cast warning
         with pytest.raises(E.NonFiniteError) as ei:
             tspvol.build(bad, brick=8, progress=False)
     _bad_voxel_message(check(ei, E.NonFiniteError, ValueError), 1, 2, 3, 4)

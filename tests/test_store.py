@@ -584,6 +584,7 @@ DAMAGE = {
     "unknown metric": (_edit_meta("metric", "l2"), E.StoreError, ["metric"]),
     "not tspvol": (_edit_meta("format", "other"), E.StoreError, ['"format"']),
     "no value_range": (_edit_meta("value_range", None), E.StoreError, ["value_range"]),
+    "edited value_range": (_edit_meta("value_range", [0.5, 9.0]), E.StoreError, ["value_range", "disagrees"]),
 }
 
 

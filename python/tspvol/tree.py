@@ -33,7 +33,14 @@ def _as_series(data: Any) -> np.ndarray:
         raise ShapeError(f"data must be 4-D (T, nz, ny, nx), got {array.ndim}-D with shape {array.shape}")
     if 0 in array.shape:
         raise ShapeError(f"data has an empty axis: shape {array.shape} (T, nz, ny, nx)")
-    return np.ascontiguousarray(array, dtype=np.float32)
+    return _float32(array)
+
+
+def _float32(array) -> np.ndarray:
+    """float32, C order. Values beyond float32's range become infinite, which the build then
+    refuses naming the step and voxel; numpy's own overflow warning would only repeat that."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        return np.ascontiguousarray(array, dtype=np.float32)
 
 
 def _vector3(value: Any, what: str) -> tuple[float, float, float]:
@@ -340,7 +347,7 @@ def _build_store(data, path, brick, metric, spacing, origin, progress) -> Tree:
     try:
         writer = _core.CoreStoreWriter(partial, shape, int(brick), metric, spacing, origin)
         for t in range(shape[0]):
-            step = np.ascontiguousarray(reader.read_step(t), dtype=np.float32)
+            step = _float32(reader.read_step(t))
             writer.write_step(t, step)
             if update is not None:
                 update(t + 1, shape[0])

@@ -451,6 +451,18 @@ pub fn open(path: &Path) -> Result<(Tree, StoreSource, Value)> {
             [leaves, steps as u64, side, side, side]
         )));
     }
+    // The root's statistics over the whole series hold the series' range: metadata edited
+    // apart from the tables would change every `range` error and colour silently.
+    let root = &stats[..5];
+    if [root[3] as f32, root[4] as f32] != [range[0] as f32, range[1] as f32] {
+        return Err(Error::Store(format!(
+            "{}: metadata \"value_range\" {:?} disagrees with the statistics of the whole series ({}, {})",
+            path.display(),
+            range,
+            root[3],
+            root[4]
+        )));
+    }
     let tree = Tree {
         grid: grid.clone(),
         steps,

@@ -144,7 +144,11 @@ def test_viewer_in_chromium(browser, url, tmp_path):
     again.goto(page.url)
     wait_for_frame(again, "c.dataset.t === '2' && c.dataset.cmap === 'gray'", 0)
     assert again.input_value("#cmap") == "gray" and float(again.input_value("#az")) == pytest.approx(az, abs=0.05)
-    assert np.abs(canvas_pixels(again) - turned).mean() < 2  # the same frame, from another session
+    # Both tabs settled (the first may still refine its last dragged frame): the same frame,
+    # from another session.
+    page.wait_for_load_state("networkidle")
+    again.wait_for_load_state("networkidle")
+    assert np.abs(canvas_pixels(again) - canvas_pixels(page)).mean() < 2
 
     # the other tab's view did not leak into this one
     n = frames(page)

@@ -240,6 +240,41 @@ def _tables(name: str, d: dict, spec: dict | None) -> list[str]:
     return lines
 
 
+# Instructions for one frame of `cargo run --release --example profile_render -p tspvol-core -- 1`
+# (256 x 128 x 128, 512 x 512, 22.2 M samples, tolerance 0, one thread), counted with
+# `valgrind --tool=callgrind` after each change: counts repeat exactly, whatever the machine's
+# load, unlike times on a shared machine. The build of the tree (~0.7 G) is in every count.
+OPTIMISATIONS = [
+    ("first version: libm floorf, saturating float-to-int casts, per-sample binary search over "
+     "the opacity points, step correction from a table over alpha", 9.36),
+    ("cell index by integer conversion instead of `floorf` (a libm call on baseline x86-64); "
+     "value-indexed classification table", 6.98),
+    ("unchecked float-to-int conversions in the sampler and the tables", 4.99),
+    ("exact per-sample classification instead of the value table (the table was off by up to "
+     "0.4 per channel on log scales and wide opacity ranges); trilinear weights instead of nested "
+     "lerps; branch-free opacity segments", 6.79),
+    ("truncation for the non-negative positions; opacity points counted in a fixed-length array", 6.30),
+    ("four rays at a time in the brick march (positions and interpolation four wide)", 6.10),
+    ("cell offsets in float arithmetic (no four-wide integer multiply on baseline x86-64)", 5.94),
+    ("a four-point fast path for the opacity count", 5.81),
+]
+
+
+def _optimisations() -> list[str]:
+    lines = ["## Optimisation log", "",
+             "Instructions for one frame of the core's `profile_render` example (256 x 128 x 128 grid, 512 x 512, "
+             "22.2 M samples, tolerance 0, one thread), counted with `valgrind --tool=callgrind` after each change; "
+             "instruction counts repeat exactly whatever the machine's load, unlike times here. Every step keeps the "
+             "tolerance-0 image equal to the reference renderer's (to 1e-6 per channel).", "",
+             "| change | G instructions | per sample |", "|---|---|---|"]
+    for change, g in OPTIMISATIONS:
+        lines.append(f"| {change} | {g:.2f} | {g * 1e9 / 22.17e6:.0f} |")
+    lines += ["", "Per sample counts include the tree's build. In wall-clock time the same frame went from 16.4 to 33.6 M "
+              "samples/s per core on 2 threads (two runs at different times on this shared machine, so not a "
+              "side-by-side ratio; the ceiling section has this run's figures).", ""]
+    return lines
+
+
 def write(results: dict, path: Path) -> None:
     global _BASE
     _BASE = path.resolve().parent
@@ -324,6 +359,7 @@ def write(results: dict, path: Path) -> None:
               f"![speed-up against PSNR]({_link(results['plot'])})", ""]
     lines += _sweep(results["sweep"])
 
+    lines += _optimisations()
     if "out_of_core" in results:
         lines += out_of_core.markdown(results["out_of_core"])
     if "viewer" in results:

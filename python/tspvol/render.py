@@ -141,7 +141,7 @@ class Renderer:
         if prefetch is None:
             prefetch = tree.path is not None
         self._core = _core.CoreRenderer(
-            tree._core, *self._settings(), budget, None if threads is None else int(threads), bool(prefetch)
+            tree._core, self._settings(), budget, None if threads is None else int(threads), bool(prefetch)
         )
 
     # -- settings ---------------------------------------------------------------------------
@@ -185,7 +185,7 @@ class Renderer:
         for k, v in changes.items():
             setattr(self, "_" + k, v)
         try:
-            self._core.set_settings(*self._settings())
+            self._core.set_settings(self._settings())
         except Exception:
             for k, v in old.items():
                 setattr(self, "_" + k, v)

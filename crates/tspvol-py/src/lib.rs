@@ -282,38 +282,45 @@ struct CoreRenderer {
     renderer: Renderer,
 }
 
-#[allow(clippy::too_many_arguments)]
-fn settings(
-    width: usize,
-    height: usize,
-    camera: CameraArgs,
-    colors: PyReadonlyArray2<'_, f32>,
-    range: Option<(f64, f64)>,
-    scale_name: &str,
-    opacity: Vec<(f64, f64)>,
-    step: f64,
-    shading: bool,
-    termination: f64,
-) -> PyResult<RenderSettings> {
-    let table = colors.as_array();
-    if table.ncols() != 3 {
-        return Err(to_py(tspvol_core::Error::parameter("transfer function", "the colour table must be (n, 3)")));
+/// Every pixel-changing setting as Python passes it, one tuple: (width, height, camera,
+/// colour table, colour range, scale, opacity points, step, shading, termination).
+#[derive(FromPyObject)]
+struct SettingsArgs<'py>(
+    usize,
+    usize,
+    CameraArgs,
+    PyReadonlyArray2<'py, f32>,
+    Option<(f64, f64)>,
+    String,
+    Vec<(f64, f64)>,
+    f64,
+    bool,
+    f64,
+);
+
+impl SettingsArgs<'_> {
+    fn settings(self) -> PyResult<RenderSettings> {
+        let SettingsArgs(width, height, camera, colors, range, scale_name, opacity, step, shading, termination) = self;
+        let table = colors.as_array();
+        if table.ncols() != 3 {
+            return Err(to_py(tspvol_core::Error::parameter("transfer function", "the colour table must be (n, 3)")));
+        }
+        let colors = table.rows().into_iter().map(|r| [r[0], r[1], r[2]]).collect();
+        Ok(RenderSettings {
+            width,
+            height,
+            camera: camera.camera()?,
+            transfer: TransferFunction {
+                colors,
+                range: range.map(|(a, b)| [a, b]),
+                scale: scale(&scale_name)?,
+                opacity: opacity.into_iter().map(|(v, a)| [v, a]).collect(),
+            },
+            step,
+            shading: shading.then(Shading::default),
+            termination,
+        })
     }
-    let colors = table.rows().into_iter().map(|r| [r[0], r[1], r[2]]).collect();
-    Ok(RenderSettings {
-        width,
-        height,
-        camera: camera.camera()?,
-        transfer: TransferFunction {
-            colors,
-            range: range.map(|(a, b)| [a, b]),
-            scale: scale(scale_name)?,
-            opacity: opacity.into_iter().map(|(v, a)| [v, a]).collect(),
-        },
-        step,
-        shading: shading.then(Shading::default),
-        termination,
-    })
 }
 
 fn frame_to_py<'py>(py: Python<'py>, frame: Frame) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyDict>)> {
@@ -343,48 +350,23 @@ fn frame_to_py<'py>(py: Python<'py>, frame: Frame) -> PyResult<(Bound<'py, PyAny
 #[pymethods]
 impl CoreRenderer {
     #[new]
-    #[allow(clippy::too_many_arguments)]
-    #[pyo3(signature = (tree, width, height, camera, colors, range, scale, opacity, step, shading, termination, memory_budget, threads=None, prefetch=false))]
+    #[pyo3(signature = (tree, settings, memory_budget, threads=None, prefetch=false))]
     fn new(
         tree: &CoreTree,
-        width: usize,
-        height: usize,
-        camera: CameraArgs,
-        colors: PyReadonlyArray2<'_, f32>,
-        range: Option<(f64, f64)>,
-        scale: &str,
-        opacity: Vec<(f64, f64)>,
-        step: f64,
-        shading: bool,
-        termination: f64,
+        settings: SettingsArgs<'_>,
         memory_budget: usize,
         threads: Option<usize>,
         prefetch: bool,
     ) -> PyResult<CoreRenderer> {
-        let s = settings(width, height, camera, colors, range, scale, opacity, step, shading, termination)?;
-        let mut renderer =
-            Renderer::new(tree.tree.clone(), tree.source.clone(), s, memory_budget, threads).map_err(to_py)?;
+        let mut renderer = Renderer::new(tree.tree.clone(), tree.source.clone(), settings.settings()?, memory_budget, threads)
+            .map_err(to_py)?;
         renderer.set_prefetch(prefetch);
         Ok(CoreRenderer { renderer })
     }
 
     /// Replaces every pixel-changing setting at once; images made under other settings are dropped.
-    #[allow(clippy::too_many_arguments)]
-    fn set_settings(
-        &mut self,
-        width: usize,
-        height: usize,
-        camera: CameraArgs,
-        colors: PyReadonlyArray2<'_, f32>,
-        range: Option<(f64, f64)>,
-        scale: &str,
-        opacity: Vec<(f64, f64)>,
-        step: f64,
-        shading: bool,
-        termination: f64,
-    ) -> PyResult<()> {
-        let s = settings(width, height, camera, colors, range, scale, opacity, step, shading, termination)?;
-        self.renderer.set_settings(s).map_err(to_py)
+    fn set_settings(&mut self, settings: SettingsArgs<'_>) -> PyResult<()> {
+        self.renderer.set_settings(settings.settings()?).map_err(to_py)
     }
 
     fn render<'py>(&self, py: Python<'py>, t: i64, spatial_tol: f64, temporal_tol: f64) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyDict>)> {

@@ -41,6 +41,9 @@ from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from common import load_average, machine  # noqa: E402
+
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "benchmarks" / "results" / "out_of_core.json"
 IMAGE = 300
@@ -52,23 +55,6 @@ def _tspvol():
     import tspvol
 
     return tspvol
-
-
-def machine() -> dict:
-    cpu = platform.processor() or "unknown"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    try:
-        usable = len(os.sched_getaffinity(0))
-    except AttributeError:
-        usable = os.cpu_count()
-    return {"cpu": cpu, "cores": os.cpu_count(), "usable_cores": usable, "python": platform.python_version(),
-            "platform": platform.platform(), "load_average_start": os.getloadavg()[0]}
 
 
 def has_prefetch() -> bool:
@@ -325,7 +311,7 @@ def main(argv: list[str] | None = None) -> dict:
     workdir = args.workdir or tempfile.mkdtemp(prefix="tspvol-out-of-core-")
     os.makedirs(workdir, exist_ok=True)
     started = time.perf_counter()
-    result = {"date": time.strftime("%Y-%m-%d"), "machine": machine(), "tspvol": tspvol.__version__,
+    result = {"date": time.strftime("%Y-%m-%d"), "machine": machine() | {"load_average_start": load_average()}, "tspvol": tspvol.__version__,
               "quick": args.quick, "workdir": workdir, "prefetch_option": has_prefetch()}
     try:
         result["table9"] = table9(workdir, args.quick)

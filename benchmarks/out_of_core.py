@@ -29,7 +29,6 @@ import glob
 import inspect
 import json
 import os
-import platform
 import resource
 import shutil
 import statistics

@@ -135,9 +135,13 @@ def test_viewer_in_chromium(browser, url, tmp_path):
     assert "camera" in page.inner_text("#notice")
 
     # the URL holds the view; a new tab opened on it shows the same view
+    # The page writes its URL at most every 250 ms: wait until it holds the final camera.
+    page.wait_for_load_state("networkidle")
     page.wait_for_function(
         "(() => { const q = new URLSearchParams(location.search); "
-        "return q.get('cmap') === 'gray' && q.get('t') === '2' && q.get('az') !== '30'; })()", timeout=TIMEOUT_MS)
+        "const near = (k) => Math.abs(Number(q.get(k)) - Number(document.getElementById(k).value)) < 0.01; "
+        "return q.get('cmap') === 'gray' && q.get('t') === '2' && q.get('az') !== '30' && near('az') && near('el'); })()",
+        timeout=TIMEOUT_MS)
     az = float(re.search(r"[?&]az=([-0-9.]+)", page.url).group(1))
     assert az != 30.0
     again = browser.new_page()

@@ -257,6 +257,8 @@ OPTIMISATIONS = [
     ("four rays at a time in the brick march (positions and interpolation four wide)", 6.10),
     ("cell offsets in float arithmetic (no four-wide integer multiply on baseline x86-64)", 5.94),
     ("a four-point fast path for the opacity count", 5.81),
+    ("sample runs per box from truncated slab estimates with one sample of slack (no libm floor/ceil; "
+     "the exact walk on the float32 positions is unchanged)", 5.68),
 ]
 
 

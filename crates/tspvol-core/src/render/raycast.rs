@@ -72,13 +72,16 @@ impl OwnedBox {
             t1 = t1.min(tb);
         }
         let dt64 = dt as f64;
-        let slack = 2.0 + (t1.abs().max(t0.abs()) * 1e-5 / dt64).ceil();
-        if t0 > t1 + slack * dt64 {
+        // Samples of slack for the slab's rounding; truncating conversions stand in for
+        // floor and ceil (libm calls on baseline x86-64), since the walks below correct any
+        // estimate that brackets the run.
+        let slack = 1 + (t1.abs().max(t0.abs()) * 1e-5 / dt64) as i64;
+        if t0 > t1 + slack as f64 * dt64 {
             return None;
         }
-        let limit = (i32::MAX / 2) as f64;
-        let mut k0 = ((t0 / dt64).floor() - slack).clamp(0.0, limit) as i32;
-        let mut k1 = ((t1 / dt64).ceil() + slack).clamp(0.0, limit) as i32;
+        let limit = (i32::MAX / 2) as i64;
+        let mut k0 = ((t0 / dt64) as i64 - slack).clamp(0, limit) as i32;
+        let mut k1 = ((t1 / dt64) as i64 + 1 + slack).clamp(0, limit) as i32;
         while k0 <= k1 && !self.contains(position(ray, k0, dt)) {
             k0 += 1;
         }
@@ -92,7 +95,7 @@ impl OwnedBox {
         while k0 > 0 && self.contains(position(ray, k0 - 1, dt)) {
             k0 -= 1;
         }
-        while k1 < limit as i32 && self.contains(position(ray, k1 + 1, dt)) {
+        while (k1 as i64) < limit && self.contains(position(ray, k1 + 1, dt)) {
             k1 += 1;
         }
         Some((k0, k1))

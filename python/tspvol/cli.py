@@ -175,35 +175,59 @@ PROGRESS_HELP = "Show progress bars on stderr (default: when stderr is a termina
 
 
 # ----------------------------------------------------------------------------- render
+
+# Options that `render` and `animate` share, written once.
+SPATIAL_TOL_OPTION = typer.Option(0.0, "--spatial-tol", "--ts", min=0.0, help="Spatial error tolerance (0 = exact).")
+TEMPORAL_TOL_OPTION = typer.Option(0.0, "--temporal-tol", "--tt", min=0.0, help="Temporal error tolerance (0 = exact).")
+WIDTH_OPTION = typer.Option(512, min=1, help="Image width in pixels.")
+HEIGHT_OPTION = typer.Option(512, min=1, help="Image height in pixels.")
+AZIMUTH_OPTION = typer.Option(30.0, help="Camera azimuth in degrees (0 = looking from the +z side).")
+ELEVATION_OPTION = typer.Option(20.0, help="Camera elevation in degrees.")
+ZOOM_OPTION = typer.Option(1.0, help="Zoom factor (1 frames the whole volume).")
+FOV_OPTION = typer.Option(None, help="Vertical field of view in degrees; omit for orthographic.")
+COLORMAP_OPTION = typer.Option("viridis", help="Matplotlib colour map name.")
+OPACITY_OPTION = typer.Option(
+        None, metavar="V:A,V:A,...",
+        help="Opacity control points value:alpha (alpha per unit world length), ascending in value. "
+             "Default: a ramp from 0 at the low end of the range to 4 / diagonal at the high end.")
+VALUE_RANGE_OPTION = typer.Option(None, "--range", metavar="LO,HI", help="Colour range (default: the data range).")
+SCALE_OPTION = typer.Option(Scale.linear, help="Colour scale.")
+STEP_OPTION = typer.Option(0.5, help="Sample step along rays, in world units.")
+SHADING_OPTION = typer.Option(False, "--shading/--no-shading", help="Gradient Blinn-Phong shading with a head light.")
+BACKGROUND_OPTION = typer.Option("0,0,0", metavar="R,G,B", help="Background colour, components in [0, 1].")
+BRICK_OPTION = typer.Option(32, help="Leaf brick size of the tree (a power of two, 8 to 128).")
+METRIC_OPTION = typer.Option(Metric.range, help="Error metric: range (fraction of the data range) or cov (the paper's).")
+REFERENCE_OPTION = typer.Option(False, "--reference", help="Use the reference renderer (plain ray march, no tree).")
+MEMORY_BUDGET_OPTION = typer.Option(None, help="Renderer cache budget, e.g. 512MB (default: the package default).")
+THREADS_OPTION = typer.Option(None, min=1, help="Render threads (default: all cores).")
+PROGRESS_OPTION = typer.Option(None, "--progress/--no-progress", help=PROGRESS_HELP, show_default=False)
+
 @app.command(short_help="Render one frame to a PNG.")
 def render(
     input: str = typer.Argument(..., metavar="INPUT", help=INPUT_HELP, show_default=False),
     out: Path = typer.Option(..., "-o", "--out", help="Output PNG file.", show_default=False),
     t: int = typer.Option(0, "--t", "-t", help="Time step to render."),
-    spatial_tol: float = typer.Option(0.0, "--spatial-tol", "--ts", min=0.0, help="Spatial error tolerance (0 = exact)."),
-    temporal_tol: float = typer.Option(0.0, "--temporal-tol", "--tt", min=0.0, help="Temporal error tolerance (0 = exact)."),
-    width: int = typer.Option(512, min=1, help="Image width in pixels."),
-    height: int = typer.Option(512, min=1, help="Image height in pixels."),
-    azimuth: float = typer.Option(30.0, help="Camera azimuth in degrees (0 = looking from the +z side)."),
-    elevation: float = typer.Option(20.0, help="Camera elevation in degrees."),
-    zoom: float = typer.Option(1.0, help="Zoom factor (1 frames the whole volume)."),
-    fov: Optional[float] = typer.Option(None, help="Vertical field of view in degrees; omit for orthographic."),
-    colormap: str = typer.Option("viridis", help="Matplotlib colour map name."),
-    opacity: Optional[str] = typer.Option(
-        None, metavar="V:A,V:A,...",
-        help="Opacity control points value:alpha (alpha per unit world length), ascending in value. "
-             "Default: a ramp from 0 at the low end of the range to 4 / diagonal at the high end."),
-    value_range: Optional[str] = typer.Option(None, "--range", metavar="LO,HI", help="Colour range (default: the data range)."),
-    scale: Scale = typer.Option(Scale.linear, help="Colour scale."),
-    step: float = typer.Option(0.5, help="Sample step along rays, in world units."),
-    shading: bool = typer.Option(False, "--shading/--no-shading", help="Gradient Blinn-Phong shading with a head light."),
-    background: str = typer.Option("0,0,0", metavar="R,G,B", help="Background colour, components in [0, 1]."),
-    brick: int = typer.Option(32, help="Leaf brick size of the tree (a power of two, 8 to 128)."),
-    metric: Metric = typer.Option(Metric.range, help="Error metric: range (fraction of the data range) or cov (the paper's)."),
-    reference: bool = typer.Option(False, "--reference", help="Use the reference renderer (plain ray march, no tree)."),
-    memory_budget: Optional[str] = typer.Option(None, help="Renderer cache budget, e.g. 512MB (default: the package default)."),
-    threads: Optional[int] = typer.Option(None, min=1, help="Render threads (default: all cores)."),
-    progress: Optional[bool] = typer.Option(None, "--progress/--no-progress", help=PROGRESS_HELP, show_default=False),
+    spatial_tol: float = SPATIAL_TOL_OPTION,
+    temporal_tol: float = TEMPORAL_TOL_OPTION,
+    width: int = WIDTH_OPTION,
+    height: int = HEIGHT_OPTION,
+    azimuth: float = AZIMUTH_OPTION,
+    elevation: float = ELEVATION_OPTION,
+    zoom: float = ZOOM_OPTION,
+    fov: Optional[float] = FOV_OPTION,
+    colormap: str = COLORMAP_OPTION,
+    opacity: Optional[str] = OPACITY_OPTION,
+    value_range: Optional[str] = VALUE_RANGE_OPTION,
+    scale: Scale = SCALE_OPTION,
+    step: float = STEP_OPTION,
+    shading: bool = SHADING_OPTION,
+    background: str = BACKGROUND_OPTION,
+    brick: int = BRICK_OPTION,
+    metric: Metric = METRIC_OPTION,
+    reference: bool = REFERENCE_OPTION,
+    memory_budget: Optional[str] = MEMORY_BUDGET_OPTION,
+    threads: Optional[int] = THREADS_OPTION,
+    progress: Optional[bool] = PROGRESS_OPTION,
 ) -> None:
     """Render one frame of INPUT to a PNG and print the frame's statistics."""
     import tspvol
@@ -485,30 +509,27 @@ def animate(
     colorbar: bool = typer.Option(True, "--colorbar/--no-colorbar", help="Burn in a colour bar."),
     label: bool = typer.Option(True, "--label/--no-label", help="Burn in the step (and physical time)."),
     stats: Optional[Path] = typer.Option(None, help="Per-frame statistics CSV (default: OUT with .stats.csv)."),
-    spatial_tol: float = typer.Option(0.0, "--spatial-tol", "--ts", min=0.0, help="Spatial error tolerance (0 = exact)."),
-    temporal_tol: float = typer.Option(0.0, "--temporal-tol", "--tt", min=0.0, help="Temporal error tolerance (0 = exact)."),
-    width: int = typer.Option(512, min=1, help="Image width in pixels."),
-    height: int = typer.Option(512, min=1, help="Image height in pixels."),
-    azimuth: float = typer.Option(30.0, help="Camera azimuth in degrees (0 = looking from the +z side)."),
-    elevation: float = typer.Option(20.0, help="Camera elevation in degrees."),
-    zoom: float = typer.Option(1.0, help="Zoom factor (1 frames the whole volume)."),
-    fov: Optional[float] = typer.Option(None, help="Vertical field of view in degrees; omit for orthographic."),
-    colormap: str = typer.Option("viridis", help="Matplotlib colour map name."),
-    opacity: Optional[str] = typer.Option(
-        None, metavar="V:A,V:A,...",
-        help="Opacity control points value:alpha (alpha per unit world length), ascending in value. "
-             "Default: a ramp from 0 at the low end of the range to 4 / diagonal at the high end."),
-    value_range: Optional[str] = typer.Option(None, "--range", metavar="LO,HI", help="Colour range (default: the data range)."),
-    scale: Scale = typer.Option(Scale.linear, help="Colour scale."),
-    step: float = typer.Option(0.5, help="Sample step along rays, in world units."),
-    shading: bool = typer.Option(False, "--shading/--no-shading", help="Gradient Blinn-Phong shading with a head light."),
-    background: str = typer.Option("0,0,0", metavar="R,G,B", help="Background colour, components in [0, 1]."),
-    brick: int = typer.Option(32, help="Leaf brick size of the tree (a power of two, 8 to 128)."),
-    metric: Metric = typer.Option(Metric.range, help="Error metric: range (fraction of the data range) or cov (the paper's)."),
-    reference: bool = typer.Option(False, "--reference", help="Use the reference renderer (plain ray march, no tree)."),
-    memory_budget: Optional[str] = typer.Option(None, help="Renderer cache budget, e.g. 512MB (default: the package default)."),
-    threads: Optional[int] = typer.Option(None, min=1, help="Render threads (default: all cores)."),
-    progress: Optional[bool] = typer.Option(None, "--progress/--no-progress", help=PROGRESS_HELP, show_default=False),
+    spatial_tol: float = SPATIAL_TOL_OPTION,
+    temporal_tol: float = TEMPORAL_TOL_OPTION,
+    width: int = WIDTH_OPTION,
+    height: int = HEIGHT_OPTION,
+    azimuth: float = AZIMUTH_OPTION,
+    elevation: float = ELEVATION_OPTION,
+    zoom: float = ZOOM_OPTION,
+    fov: Optional[float] = FOV_OPTION,
+    colormap: str = COLORMAP_OPTION,
+    opacity: Optional[str] = OPACITY_OPTION,
+    value_range: Optional[str] = VALUE_RANGE_OPTION,
+    scale: Scale = SCALE_OPTION,
+    step: float = STEP_OPTION,
+    shading: bool = SHADING_OPTION,
+    background: str = BACKGROUND_OPTION,
+    brick: int = BRICK_OPTION,
+    metric: Metric = METRIC_OPTION,
+    reference: bool = REFERENCE_OPTION,
+    memory_budget: Optional[str] = MEMORY_BUDGET_OPTION,
+    threads: Optional[int] = THREADS_OPTION,
+    progress: Optional[bool] = PROGRESS_OPTION,
 ) -> None:
     """Render steps of STORE_OR_DATASET to a movie (MP4 or GIF) of exactly WIDTH x HEIGHT, with
     a per-frame statistics CSV beside it, and print a summary."""

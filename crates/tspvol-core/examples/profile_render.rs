@@ -1,5 +1,8 @@
-//! A self-contained render loop for profilers (perf, callgrind):
-//! `cargo run --release --example profile_render -p tspvol-core -- [frames] [shading]`.
+//! A self-contained render loop for profilers (perf, callgrind), shaped like the benchmarks'
+//! peer frame: a smooth 256^3 field at 512 x 512, a 256-entry colour table, opacity rising from
+//! 2% of the range above the minimum to 3 / diagonal, step 0.5, bricks resident and a new camera
+//! every frame (so no partial image is reused):
+//! `cargo run --release --example profile_render -p tspvol-core -- [frames] [shading] [brick]`.
 
 use std::sync::Arc;
 
@@ -12,7 +15,8 @@ fn main() {
     let args: Vec<String> = std::env::args().collect();
     let frames: usize = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(10);
     let shading = args.get(2).is_some_and(|s| s == "shading");
-    let dims = [256, 128, 128];
+    let brick = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(32);
+    let dims = [256, 256, 256];
     let mut data = Vec::with_capacity(dims.iter().product());
     for z in 0..dims[2] {
         for y in 0..dims[1] {
@@ -22,28 +26,34 @@ fn main() {
             }
         }
     }
+    let (lo, hi) =
+        data.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| (a.min(v as f64), b.max(v as f64)));
+    let diagonal = dims.iter().map(|&n| ((n - 1) * (n - 1)) as f64).sum::<f64>().sqrt();
     let series = Arc::new(MemorySeries::new(Grid::new(dims, [1.0; 3], [0.0; 3]).unwrap(), 1, data).unwrap());
-    let tree = Arc::new(build(series.as_ref(), BuildOptions { brick: 32, metric: Metric::Range }, &|_, _| {}).unwrap());
+    let tree = Arc::new(build(series.as_ref(), BuildOptions { brick, metric: Metric::Range }, &|_, _| {}).unwrap());
     let settings = RenderSettings {
         width: 512,
         height: 512,
-        camera: Camera::orbit(&tree.grid, 30.0, 20.0, 1.0, None).unwrap(),
+        camera: Camera::orbit(&tree.grid, 24.0, 20.0, 1.0, None).unwrap(),
         transfer: TransferFunction {
-            colors: vec![[0.0, 0.0, 0.5], [1.0, 1.0, 0.0]],
-            range: None,
+            colors: (0..256).map(|i| i as f32 / 255.0).map(|u| [u * u, 1.0 - u, 0.5 + 0.5 * (6.0 * u).sin()]).collect(),
+            range: Some([lo, hi]),
             scale: Scale::Linear,
-            opacity: vec![[0.5, 0.0], [3.5, 0.01]],
+            opacity: vec![[lo + 0.02 * (hi - lo), 0.0], [hi, 3.0 / diagonal]],
         },
         step: 0.5,
         shading: shading.then(Shading::default),
         termination: 0.999999,
     };
     let bricks = Arc::new(tspvol_core::brick::StepBricks(series.clone()));
-    let renderer = Renderer::new(tree.clone(), bricks, settings, 1 << 30, None).unwrap();
+    let mut renderer = Renderer::new(tree.clone(), bricks, settings.clone(), 1 << 30, None).unwrap();
+    // The first frame pages the bricks in; it is not counted.
+    renderer.render(0, 0.0, 0.0).unwrap();
     let mut best = f64::INFINITY;
     let mut samples = 0;
-    for _ in 0..frames {
-        renderer.clear_cache();
+    for i in 0..frames {
+        let camera = Camera::orbit(&tree.grid, 25.0 + 0.5 * i as f64, 20.0, 1.0, None).unwrap();
+        renderer.set_settings(RenderSettings { camera, ..settings.clone() }).unwrap();
         let f = renderer.render(0, 0.0, 0.0).unwrap();
         best = best.min(f.stats.ms);
         samples = f.stats.samples;

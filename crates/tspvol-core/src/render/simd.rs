@@ -95,15 +95,15 @@ unsafe fn gather_quads(table: *const f32, offset: &[i32; 8], shift: isize) -> [_
     ]
 }
 
-/// The first three floats of the 16-byte rows `rows[index[l]]`.
+/// The first three floats of the 16-byte rows at float offsets `offset[l]` of `rows` (four
+/// times the row index, computed in vector registers before the offsets go through memory).
 ///
 /// # Safety
-/// Every `index[l]` must be a valid index of the allocation `rows` points into.
+/// Every `offset[l] / 4` must be a valid index of the allocation `rows` points into.
 #[inline]
 #[target_feature(enable = "avx2,popcnt")]
-unsafe fn gather_rows(rows: *const [f32; 4], index: &[i32; 8]) -> [__m256; 3] {
-    let offset = index.map(|i| 4 * i);
-    let [r, g, b, _] = gather_quads(rows.cast(), &offset, 0);
+unsafe fn gather_rows(rows: *const [f32; 4], offset: &[i32; 8]) -> [__m256; 3] {
+    let [r, g, b, _] = gather_quads(rows.cast(), offset, 0);
     [r, g, b]
 }
 
@@ -204,41 +204,41 @@ unsafe fn shade(shading: &Shading, s: [__m256; 4], g: [__m256; 3], view: &[__m25
 
 /// `Classifier::classify` eight wide, in two parts: `opacity` gives alpha and the mask of
 /// lanes whose opacity is above zero (the others are the lanes `classify` returns None for),
-/// `shade_sample` the premultiplied RGBA (garbage in the other lanes), so that a sample where no
+/// `colour` the premultiplied RGBA (garbage in the other lanes), so that a sample where no
 /// lane shows skips the second part.
 ///
 /// The const parameters are the classifier's shape, fixed for a whole march so that its loop
 /// holds no tests of them: `LOG` its scale, `CORRECTION` its opacity correction (0 identity,
-/// 1 square root, 2 table, as `Correction`), `POINTS` the
-/// number of opacity points: at most 2 or 4 (a fixed count against `xs4`, padded with +inf) or
-/// 7 (counted in a loop), segments looked up in registers; 0 for more, looked up in memory.
+/// 1 square root, 2 table, as `Correction`), `POINTS` the number of opacity points: at most
+/// 2, 4 or 7 (a fixed count against `Wide::xs`, padded with +inf), segments looked up in
+/// registers; 0 for more, counted over `Classifier::xs` and looked up in memory.
 #[inline]
 #[target_feature(enable = "avx2,popcnt")]
-unsafe fn opacity<const POINTS: usize>(c: &Classifier, v: __m256) -> (__m256, __m256) {
+unsafe fn opacity<const POINTS: usize>(w: &Wide, v: __m256) -> (__m256, __m256) {
+    let c = w.classifier;
     let zero = _mm256_setzero_ps();
     // The number of opacity points below v, then that segment's line.
     let mut below = _mm256_setzero_si256();
-    let count = |below: __m256i, x: f32| {
-        let lt = _mm256_castps_si256(_mm256_cmp_ps::<_CMP_LT_OQ>(_mm256_set1_ps(x), v));
+    let count = |below: __m256i, x: __m256| {
+        let lt = _mm256_castps_si256(_mm256_cmp_ps::<_CMP_LT_OQ>(x, v));
         _mm256_sub_epi32(below, lt)
     };
-    if POINTS <= 4 && POINTS > 0 {
-        // Padded with +inf, which is never below a value.
-        let xs = c.xs4.as_ref().expect("at most four points");
-        for &x in &xs[..POINTS] {
+    if POINTS > 0 {
+        // At most 2, 4 or 7 points (padded with +inf, which is never below a value).
+        for &x in &w.xs[..POINTS] {
             below = count(below, x);
         }
     } else {
         for &x in &c.xs {
-            below = count(below, x);
+            below = count(below, _mm256_set1_ps(x));
         }
     }
-    let cols = &c.columns;
     let (sx, sa, ss) = if POINTS > 0 {
-        let table = |col: &[f32]| _mm256_permutevar8x32_ps(_mm256_loadu_ps(col.as_ptr()), below);
-        (table(&cols.x), table(&cols.alpha), table(&cols.slope))
+        let table = |col: __m256| _mm256_permutevar8x32_ps(col, below);
+        (table(w.columns[0]), table(w.columns[1]), table(w.columns[2]))
     } else {
         // SAFETY: below <= xs.len() and the columns have xs.len() + 1 entries.
+        let cols = &c.columns;
         let at = indices(below);
         (gather(cols.x.as_ptr(), &at, 0), gather(cols.alpha.as_ptr(), &at, 0), gather(cols.slope.as_ptr(), &at, 0))
     };
@@ -247,10 +247,48 @@ unsafe fn opacity<const POINTS: usize>(c: &Classifier, v: __m256) -> (__m256, __
     (alpha, _mm256_cmp_ps::<_CMP_NLE_UQ>(alpha, zero))
 }
 
+/// The classifier's constants as vectors, set up once per march: opacity points, the segment
+/// columns (their first eight entries) and the colour map's range. Read from the classifier
+/// inside the loop they would be loaded again at every step (the compiler cannot tell that the
+/// stores of lane offsets leave them alone), on the sample's dependency chain; as locals they
+/// are registers or loads from the stack that do not wait for anything. Measured on the
+/// profile frame: 7% faster.
+struct Wide<'a> {
+    classifier: &'a Classifier,
+    xs: [__m256; 7],
+    columns: [__m256; 3],
+    lo: __m256,
+    inv_width: __m256,
+    last: __m256,
+    last_index: __m256i,
+}
+
+impl<'a> Wide<'a> {
+    #[inline]
+    #[target_feature(enable = "avx2,popcnt")]
+    unsafe fn new(c: &'a Classifier) -> Wide<'a> {
+        let xs = std::array::from_fn(|i| _mm256_set1_ps(c.xs.get(i).copied().unwrap_or(f32::INFINITY)));
+        let cols = &c.columns;
+        // SAFETY: the columns are padded to at least eight entries.
+        let columns = [&cols.x, &cols.alpha, &cols.slope].map(|col| _mm256_loadu_ps(col.as_ptr()));
+        let last = c.colors.len() - 1;
+        Wide {
+            classifier: c,
+            xs,
+            columns,
+            lo: _mm256_set1_ps(c.lo),
+            inv_width: _mm256_set1_ps(c.inv_width),
+            last: _mm256_set1_ps(last as f32),
+            last_index: _mm256_set1_epi32(last as i32 - 1),
+        }
+    }
+}
+
 /// The rest of `Classifier::classify`: step correction and colour, premultiplied.
 #[inline]
 #[target_feature(enable = "avx2,popcnt")]
-unsafe fn colour<const LOG: bool, const CORRECTION: u8>(c: &Classifier, v: __m256, alpha: __m256) -> [__m256; 4] {
+unsafe fn colour<const LOG: bool, const CORRECTION: u8>(w: &Wide, v: __m256, alpha: __m256) -> [__m256; 4] {
+    let c = w.classifier;
     let zero = _mm256_setzero_ps();
     let a = if CORRECTION == IDENTITY {
         alpha
@@ -276,14 +314,13 @@ unsafe fn colour<const LOG: bool, const CORRECTION: u8>(c: &Classifier, v: __m25
     } else {
         v
     };
-    let u = _mm256_mul_ps(_mm256_sub_ps(x, _mm256_set1_ps(c.lo)), _mm256_set1_ps(c.inv_width));
+    let u = _mm256_mul_ps(_mm256_sub_ps(x, w.lo), w.inv_width);
     let u = _mm256_min_ps(_mm256_max_ps(u, zero), _mm256_set1_ps(1.0));
-    let last = c.colors.len() - 1;
-    let f = _mm256_mul_ps(u, _mm256_set1_ps(last as f32));
-    let i = _mm256_min_epi32(_mm256_cvttps_epi32(f), _mm256_set1_epi32(last as i32 - 1));
+    let f = _mm256_mul_ps(u, w.last);
+    let i = _mm256_min_epi32(_mm256_cvttps_epi32(f), w.last_index);
     let t = _mm256_sub_ps(f, _mm256_cvtepi32_ps(i));
-    let at = indices(i);
-    // SAFETY: i <= last - 1 < the tables' length.
+    let at = indices(_mm256_slli_epi32::<2>(i));
+    // SAFETY: i <= len - 2 < the tables' length.
     let (base, step) = (gather_rows(c.colors.as_ptr(), &at), gather_rows(c.color_steps.as_ptr(), &at));
     let [r, g, b]: [__m256; 3] = std::array::from_fn(|ch| _mm256_add_ps(base[ch], _mm256_mul_ps(t, step[ch])));
     [_mm256_mul_ps(r, a), _mm256_mul_ps(g, a), _mm256_mul_ps(b, a), a]
@@ -352,11 +389,12 @@ unsafe fn run8_shaped<const LOG: bool, const CORRECTION: u8, const POINTS: usize
     k1: [i32; 8],
     acc: &mut [[f32; 4]; 8],
 ) -> u64 {
-    let used = (0..8).filter(|&l| k0[l] <= k1[l]);
-    let Some(first) = used.clone().map(|l| k0[l]).min() else {
+    // Each lane walks its own run from its own first sample: at step j lane l takes sample
+    // k0[l] + j. The lanes start together, and idle only where their runs' lengths differ.
+    let steps = (0..8).map(|l| k1[l] - k0[l] + 1).max().unwrap_or(0);
+    if steps <= 0 {
         return 0;
-    };
-    let last = used.map(|l| k1[l]).max().expect("a lane is used");
+    }
 
     let block = march.block;
     let data = block.data().as_ptr();
@@ -379,34 +417,32 @@ unsafe fn run8_shaped<const LOG: bool, const CORRECTION: u8, const POINTS: usize
     let safe = _mm256_set1_epi32((1 + sy + sz) as i32);
     let k0_v = _mm256_loadu_si256(k0.as_ptr().cast());
     let k1_v = _mm256_loadu_si256(k1.as_ptr().cast());
-    let used_v = _mm256_xor_si256(_mm256_cmpgt_epi32(k0_v, k1_v), _mm256_set1_epi32(-1));
+    let dt = _mm256_set1_ps(march.dt);
     let one = _mm256_set1_ps(1.0);
     let termination = _mm256_set1_ps(march.termination);
 
     let view: [__m256; 3] = std::array::from_fn(|a| lanes(|l| rays[l].world_dir[a]));
     let inv_spacing: [__m256; 3] = march.inv_spacing.map(|v| _mm256_set1_ps(v));
 
+    let wide = Wide::new(march.classifier);
     let mut c: [__m256; 4] = std::array::from_fn(|i| lanes(|l| acc[l][i]));
     let mut taken = 0u64;
-    for k in first..=last {
-        let k_v = _mm256_set1_epi32(k);
+    for j in 0..steps {
+        let k = _mm256_add_epi32(k0_v, _mm256_set1_epi32(j));
         let live = _mm256_castps_si256(_mm256_cmp_ps::<_CMP_LT_OQ>(c[3], termination));
-        // k0 <= k <= k1 and the ray still open.
-        let outside = _mm256_or_si256(_mm256_cmpgt_epi32(k0_v, k_v), _mm256_cmpgt_epi32(k_v, k1_v));
+        // k <= k1 and the ray still open (k >= k0 from the start; an empty run has k1 < k0).
+        let outside = _mm256_cmpgt_epi32(k, k1_v);
         let active = _mm256_andnot_si256(outside, live);
         let mask = _mm256_movemask_ps(_mm256_castsi256_ps(active));
         if mask == 0 {
-            // Nothing to do at k; stop unless an open lane's run starts later.
-            let pending = _mm256_and_si256(_mm256_and_si256(_mm256_cmpgt_epi32(k0_v, k_v), live), used_v);
-            if _mm256_movemask_ps(_mm256_castsi256_ps(pending)) == 0 {
-                break;
-            }
-            continue;
+            // Every lane is past its run or stopped by opacity: neither comes back.
+            break;
         }
         taken += mask.count_ones() as u64;
 
-        // `position`: origin + dir * (k dt), t computed once as the scalar march does.
-        let t = _mm256_set1_ps(k as f32 * march.dt);
+        // `position`: origin + dir * (k dt), with t = k dt rounded as the scalar march
+        // rounds it (the conversion of k is exact).
+        let t = _mm256_mul_ps(_mm256_cvtepi32_ps(k), dt);
         let p: [__m256; 3] = std::array::from_fn(|a| _mm256_add_ps(origin[a], _mm256_mul_ps(dir[a], t)));
         // `VoxelBlock::value`: truncation is the floor of these non-negative positions.
         let cell: [__m256i; 3] = std::array::from_fn(|a| _mm256_cvttps_epi32(p[a]));
@@ -416,7 +452,7 @@ unsafe fn run8_shaped<const LOG: bool, const CORRECTION: u8, const POINTS: usize
             _mm256_mullo_epi32(cell[2], sz_v),
         );
         let o = _mm256_sub_epi32(o, base_v);
-        // Lanes outside their run read the safe voxel. The choice depends on k alone, not on
+        // Lanes outside their run read the safe voxel. The choice depends on j alone, not on
         // the opacity so far: the loads and everything after them then do not wait for the
         // previous sample's compositing, and consecutive samples overlap in the pipeline.
         let o = indices(_mm256_blendv_epi8(o, safe, outside));
@@ -438,13 +474,13 @@ unsafe fn run8_shaped<const LOG: bool, const CORRECTION: u8, const POINTS: usize
         };
         let value = _mm256_add_ps(_mm256_add_ps(row(0, w00), row(1, w10)), _mm256_add_ps(row(2, w01), row(3, w11)));
 
-        let (alpha, visible) = opacity::<POINTS>(march.classifier, value);
+        let (alpha, visible) = opacity::<POINTS>(&wide, value);
         let keep = _mm256_and_ps(visible, _mm256_castsi256_ps(active));
         if _mm256_movemask_ps(keep) == 0 {
             // Nothing shows here: no colour, light or compositing (which would add zeros).
             continue;
         }
-        let mut s = colour::<LOG, CORRECTION>(march.classifier, value, alpha);
+        let mut s = colour::<LOG, CORRECTION>(&wide, value, alpha);
         if let (true, Some(shading)) = (SHADED, march.shading) {
             let g = gradient(data, &o, frac, (sy, sz), rows);
             let g: [__m256; 3] = std::array::from_fn(|a| _mm256_mul_ps(g[a], inv_spacing[a]));

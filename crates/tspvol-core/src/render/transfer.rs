@@ -218,7 +218,7 @@ pub struct Classifier {
     /// compiles to a few vector compares.
     xs8: Option<[f32; 8]>,
     /// The same for up to four points (most transfer functions).
-    pub(super) xs4: Option<[f32; 4]>,
+    xs4: Option<[f32; 4]>,
     /// The colour table, an entry (r, g, b, 0) per 16 bytes, and the difference from each entry
     /// to the next (zero after the last).
     pub(super) colors: Vec<[f32; 4]>,

@@ -261,6 +261,8 @@ struct Wide<'a> {
     inv_width: __m256,
     last: __m256,
     last_index: __m256i,
+    colors: *const [f32; 4],
+    color_steps: *const [f32; 4],
 }
 
 impl<'a> Wide<'a> {
@@ -280,6 +282,8 @@ impl<'a> Wide<'a> {
             inv_width: _mm256_set1_ps(c.inv_width),
             last: _mm256_set1_ps(last as f32),
             last_index: _mm256_set1_epi32(last as i32 - 1),
+            colors: c.colors.as_ptr(),
+            color_steps: c.color_steps.as_ptr(),
         }
     }
 }
@@ -321,7 +325,7 @@ unsafe fn colour<const LOG: bool, const CORRECTION: u8>(w: &Wide, v: __m256, alp
     let t = _mm256_sub_ps(f, _mm256_cvtepi32_ps(i));
     let at = indices(_mm256_slli_epi32::<2>(i));
     // SAFETY: i <= len - 2 < the tables' length.
-    let (base, step) = (gather_rows(c.colors.as_ptr(), &at), gather_rows(c.color_steps.as_ptr(), &at));
+    let (base, step) = (gather_rows(w.colors, &at), gather_rows(w.color_steps, &at));
     let [r, g, b]: [__m256; 3] = std::array::from_fn(|ch| _mm256_add_ps(base[ch], _mm256_mul_ps(t, step[ch])));
     [_mm256_mul_ps(r, a), _mm256_mul_ps(g, a), _mm256_mul_ps(b, a), a]
 }

@@ -532,11 +532,12 @@ pub unsafe fn samples8(bounds: &OwnedBox, rays: &[Ray; 8], dt: f32) -> ([i32; 8]
         t0 = _mm256_max_ps(t0, near);
         t1 = _mm256_min_ps(t1, far);
     }
-    // Slack for f32 rounding in the estimate: two samples and a relative 1e-4 of the distance,
-    // far beyond the few ulps the slab can be off by.
+    // Slack for f32 rounding in the estimate: half a sample and a relative 1e-4 of the
+    // distance, far beyond the few ulps the slab can be off by. (Every sample of slack costs
+    // a step of each walk below: two samples of it cost 1.2% of a frame.)
     let inv_dt = _mm256_set1_ps(1.0 / dt);
     let reach = _mm256_max_ps(_mm256_andnot_ps(_mm256_set1_ps(-0.0), t0), _mm256_andnot_ps(_mm256_set1_ps(-0.0), t1));
-    let slack = _mm256_add_ps(_mm256_set1_ps(2.0), _mm256_mul_ps(_mm256_mul_ps(reach, _mm256_set1_ps(1e-4)), inv_dt));
+    let slack = _mm256_add_ps(_mm256_set1_ps(0.5), _mm256_mul_ps(_mm256_mul_ps(reach, _mm256_set1_ps(1e-4)), inv_dt));
     miss = _mm256_or_ps(
         miss,
         _mm256_cmp_ps::<_CMP_GT_OQ>(_mm256_sub_ps(t0, _mm256_mul_ps(slack, _mm256_set1_ps(dt))), t1),

@@ -14,7 +14,7 @@ use crate::volume::VoxelBlock;
 #[inline(always)]
 pub fn position(ray: &Ray, k: i32, dt: f32) -> [f32; 3] {
     let t = k as f32 * dt;
-    [ray.origin[0] + ray.dir[0] * t, ray.origin[1] + ray.dir[1] * t, ray.origin[2] + ray.dir[2] * t]
+    [ray.dir[0].mul_add(t, ray.origin[0]), ray.dir[1].mul_add(t, ray.origin[1]), ray.dir[2].mul_add(t, ray.origin[2])]
 }
 
 /// The region of voxel space a node owns.
@@ -132,8 +132,29 @@ pub struct March<'a> {
 impl March<'_> {
     /// Composites samples `k0..=k1` front to back into `acc` (premultiplied RGBA); returns the
     /// number of samples taken.
+    ///
+    /// Interpolation, opacity, colour and compositing use fused multiply-adds (`mul_add`, one
+    /// rounding, so the same bits on every CPU): compiled for the FMA instructions where the
+    /// CPU has them, and the standard library's `fmaf` elsewhere.
     #[inline]
     pub fn run(&self, ray: &Ray, k0: i32, k1: i32, acc: &mut [f32; 4]) -> u64 {
+        #[cfg(target_arch = "x86_64")]
+        if is_x86_feature_detected!("fma") {
+            // SAFETY: the CPU has FMA.
+            return unsafe { self.run_fused(ray, k0, k1, acc) };
+        }
+        self.march(ray, k0, k1, acc)
+    }
+
+    /// `march` compiled with FMA instructions.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "fma")]
+    unsafe fn run_fused(&self, ray: &Ray, k0: i32, k1: i32, acc: &mut [f32; 4]) -> u64 {
+        self.march(ray, k0, k1, acc)
+    }
+
+    #[inline(always)]
+    fn march(&self, ray: &Ray, k0: i32, k1: i32, acc: &mut [f32; 4]) -> u64 {
         // Locals rather than fields: the loop then keeps everything in registers.
         let (block, classifier, dt, termination) = (self.block, self.classifier, self.dt, self.termination);
         let mut c = *acc;
@@ -150,7 +171,7 @@ impl March<'_> {
                 s = shading.apply(s, g, ray.world_dir);
             }
             let w = 1.0 - c[3];
-            c = std::array::from_fn(|i| c[i] + w * s[i]);
+            c = std::array::from_fn(|i| w.mul_add(s[i], c[i]));
         }
         *acc = c;
         (k - k0) as u64
@@ -185,7 +206,7 @@ impl March<'_> {
             }
             let t = k as f32 * dt;
             let p: [[f32; 4]; 3] = std::array::from_fn(|a| {
-                std::array::from_fn(|l| if active[l] { origin[a][l] + dir[a][l] * t } else { safe[a] })
+                std::array::from_fn(|l| if active[l] { dir[a][l].mul_add(t, origin[a][l]) } else { safe[a] })
             });
             let v = block.value4(p);
             for l in 0..4 {
@@ -202,7 +223,7 @@ impl March<'_> {
                     s = shading.apply(s, g, rays[l].world_dir);
                 }
                 let w = 1.0 - c[l][3];
-                c[l] = std::array::from_fn(|i| c[l][i] + w * s[i]);
+                c[l] = std::array::from_fn(|i| w.mul_add(s[i], c[l][i]));
             }
         }
         *acc = c;

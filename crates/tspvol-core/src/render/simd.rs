@@ -14,22 +14,23 @@ use super::camera::Ray;
 use super::raycast::{March, OwnedBox};
 use super::transfer::{Classifier, Correction, Shading, CORRECTION_ENTRIES};
 
-/// Whether this CPU runs `run8` (detected once by the standard library, then a load).
+/// Whether this CPU runs `run8` (detected once by the standard library, then a load). Every
+/// CPU with AVX2 that x86-64 has seen also has FMA.
 #[inline]
 pub fn available() -> bool {
-    is_x86_feature_detected!("avx2") && is_x86_feature_detected!("popcnt")
+    is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") && is_x86_feature_detected!("popcnt")
 }
 
 /// Eight lanes of `f32` from a closure of the lane index.
 #[inline]
-#[target_feature(enable = "avx2,popcnt")]
+#[target_feature(enable = "avx2,fma,popcnt")]
 unsafe fn lanes(f: impl Fn(usize) -> f32) -> __m256 {
     let v: [f32; 8] = std::array::from_fn(f);
     _mm256_loadu_ps(v.as_ptr())
 }
 
 #[inline]
-#[target_feature(enable = "avx2,popcnt")]
+#[target_feature(enable = "avx2,fma,popcnt")]
 unsafe fn to_array(v: __m256) -> [f32; 8] {
     let mut out = [0.0f32; 8];
     _mm256_storeu_ps(out.as_mut_ptr(), v);
@@ -37,7 +38,7 @@ unsafe fn to_array(v: __m256) -> [f32; 8] {
 }
 
 #[inline]
-#[target_feature(enable = "avx2,popcnt")]
+#[target_feature(enable = "avx2,fma,popcnt")]
 unsafe fn indices(v: __m256i) -> [i32; 8] {
     let mut out = [0i32; 8];
     _mm256_storeu_si256(out.as_mut_ptr().cast(), v);
@@ -51,7 +52,7 @@ unsafe fn indices(v: __m256i) -> [i32; 8] {
 /// # Safety
 /// Every `offset[l] + shift` must be a valid index of the allocation `table` points into.
 #[inline]
-#[target_feature(enable = "avx2,popcnt")]
+#[target_feature(enable = "avx2,fma,popcnt")]
 unsafe fn gather(table: *const f32, offset: &[i32; 8], shift: usize) -> __m256 {
     let t = table.add(shift);
     let at = |l: usize| *t.offset(offset[l] as isize);
@@ -64,7 +65,7 @@ unsafe fn gather(table: *const f32, offset: &[i32; 8], shift: usize) -> __m256 {
 /// # Safety
 /// Every `offset[l] + shift + 1` must be a valid index of the allocation `table` points into.
 #[inline]
-#[target_feature(enable = "avx2,popcnt")]
+#[target_feature(enable = "avx2,fma,popcnt")]
 unsafe fn gather_pairs(table: *const f32, offset: &[i32; 8], shift: isize) -> (__m256, __m256) {
     let pair = |l: usize| _mm_loadu_si64(table.offset(offset[l] as isize + shift).cast());
     let two = |a: usize, b: usize| _mm_castsi128_ps(_mm_unpacklo_epi64(pair(a), pair(b)));
@@ -81,7 +82,7 @@ unsafe fn gather_pairs(table: *const f32, offset: &[i32; 8], shift: isize) -> (_
 /// Every `offset[l] + shift + 3` must be a valid index of the allocation `table` points into
 /// (and `offset[l] + shift >= 0`).
 #[inline]
-#[target_feature(enable = "avx2,popcnt")]
+#[target_feature(enable = "avx2,fma,popcnt")]
 unsafe fn gather_quads(table: *const f32, offset: &[i32; 8], shift: isize) -> [__m256; 4] {
     let row = |l: usize| _mm_loadu_ps(table.offset(offset[l] as isize + shift));
     let y: [__m256; 4] = std::array::from_fn(|l| _mm256_set_m128(row(l + 4), row(l)));
@@ -101,14 +102,14 @@ unsafe fn gather_quads(table: *const f32, offset: &[i32; 8], shift: isize) -> [_
 /// # Safety
 /// Every `offset[l] / 4` must be a valid index of the allocation `rows` points into.
 #[inline]
-#[target_feature(enable = "avx2,popcnt")]
+#[target_feature(enable = "avx2,fma,popcnt")]
 unsafe fn gather_rows(rows: *const [f32; 4], offset: &[i32; 8]) -> [__m256; 3] {
     let [r, g, b, _] = gather_quads(rows.cast(), offset, 0);
     [r, g, b]
 }
 
 #[inline]
-#[target_feature(enable = "avx2,popcnt")]
+#[target_feature(enable = "avx2,fma,popcnt")]
 unsafe fn lerp(a: __m256, b: __m256, t: __m256) -> __m256 {
     _mm256_add_ps(a, _mm256_mul_ps(t, _mm256_sub_ps(b, a)))
 }
@@ -121,7 +122,7 @@ unsafe fn lerp(a: __m256, b: __m256, t: __m256) -> __m256 {
 /// # Safety
 /// Every lane's cell must have a voxel below and two above it in each axis inside the block.
 #[inline]
-#[target_feature(enable = "avx2,popcnt")]
+#[target_feature(enable = "avx2,fma,popcnt")]
 unsafe fn gradient(
     data: *const f32,
     o: &[i32; 8],
@@ -163,7 +164,7 @@ unsafe fn gradient(
 
 /// `Shading::apply` eight wide for world-space gradients `g` and view directions `view`.
 #[inline]
-#[target_feature(enable = "avx2,popcnt")]
+#[target_feature(enable = "avx2,fma,popcnt")]
 unsafe fn shade(shading: &Shading, s: [__m256; 4], g: [__m256; 3], view: &[__m256; 3]) -> [__m256; 4] {
     let g2 =
         _mm256_add_ps(_mm256_add_ps(_mm256_mul_ps(g[0], g[0]), _mm256_mul_ps(g[1], g[1])), _mm256_mul_ps(g[2], g[2]));
@@ -213,7 +214,7 @@ unsafe fn shade(shading: &Shading, s: [__m256; 4], g: [__m256; 3], view: &[__m25
 /// 2, 4 or 7 (a fixed count against `Wide::xs`, padded with +inf), segments looked up in
 /// registers; 0 for more, counted over `Classifier::xs` and looked up in memory.
 #[inline]
-#[target_feature(enable = "avx2,popcnt")]
+#[target_feature(enable = "avx2,fma,popcnt")]
 unsafe fn opacity<const POINTS: usize>(w: &Wide, v: __m256) -> (__m256, __m256) {
     let c = w.classifier;
     let zero = _mm256_setzero_ps();
@@ -242,7 +243,7 @@ unsafe fn opacity<const POINTS: usize>(w: &Wide, v: __m256) -> (__m256, __m256) 
         let at = indices(below);
         (gather(cols.x.as_ptr(), &at, 0), gather(cols.alpha.as_ptr(), &at, 0), gather(cols.slope.as_ptr(), &at, 0))
     };
-    let alpha = _mm256_add_ps(sa, _mm256_mul_ps(_mm256_sub_ps(v, sx), ss));
+    let alpha = _mm256_fmadd_ps(_mm256_sub_ps(v, sx), ss, sa);
     // `classify` returns None for alpha <= 0: these lanes are its complement.
     (alpha, _mm256_cmp_ps::<_CMP_NLE_UQ>(alpha, zero))
 }
@@ -267,7 +268,7 @@ struct Wide<'a> {
 
 impl<'a> Wide<'a> {
     #[inline]
-    #[target_feature(enable = "avx2,popcnt")]
+    #[target_feature(enable = "avx2,fma,popcnt")]
     unsafe fn new(c: &'a Classifier) -> Wide<'a> {
         let xs = std::array::from_fn(|i| _mm256_set1_ps(c.xs.get(i).copied().unwrap_or(f32::INFINITY)));
         let cols = &c.columns;
@@ -290,7 +291,7 @@ impl<'a> Wide<'a> {
 
 /// The rest of `Classifier::classify`: step correction and colour, premultiplied.
 #[inline]
-#[target_feature(enable = "avx2,popcnt")]
+#[target_feature(enable = "avx2,fma,popcnt")]
 unsafe fn colour<const LOG: bool, const CORRECTION: u8>(w: &Wide, v: __m256, alpha: __m256) -> [__m256; 4] {
     let c = w.classifier;
     let zero = _mm256_setzero_ps();
@@ -326,7 +327,7 @@ unsafe fn colour<const LOG: bool, const CORRECTION: u8>(w: &Wide, v: __m256, alp
     let at = indices(_mm256_slli_epi32::<2>(i));
     // SAFETY: i <= len - 2 < the tables' length.
     let (base, step) = (gather_rows(w.colors, &at), gather_rows(w.color_steps, &at));
-    let [r, g, b]: [__m256; 3] = std::array::from_fn(|ch| _mm256_add_ps(base[ch], _mm256_mul_ps(t, step[ch])));
+    let [r, g, b]: [__m256; 3] = std::array::from_fn(|ch| _mm256_fmadd_ps(t, step[ch], base[ch]));
     [_mm256_mul_ps(r, a), _mm256_mul_ps(g, a), _mm256_mul_ps(b, a), a]
 }
 
@@ -336,7 +337,7 @@ unsafe fn colour<const LOG: bool, const CORRECTION: u8>(w: &Wide, v: __m256, alp
 /// # Safety
 /// The CPU must support AVX2 (`available()`), and every sample of every run must lie in the
 /// block's owned box, as `OwnedBox::samples` guarantees.
-#[target_feature(enable = "avx2,popcnt")]
+#[target_feature(enable = "avx2,fma,popcnt")]
 pub unsafe fn run8(march: &March, rays: &[Ray; 8], k0: [i32; 8], k1: [i32; 8], acc: &mut [[f32; 4]; 8]) -> u64 {
     let c = march.classifier;
     let points = match c.xs.len() {
@@ -385,7 +386,7 @@ const SQRT: u8 = 1;
 const TABLE: u8 = 2;
 
 #[inline]
-#[target_feature(enable = "avx2,popcnt")]
+#[target_feature(enable = "avx2,fma,popcnt")]
 unsafe fn run8_shaped<const LOG: bool, const CORRECTION: u8, const POINTS: usize, const SHADED: bool>(
     march: &March,
     rays: &[Ray; 8],
@@ -447,7 +448,7 @@ unsafe fn run8_shaped<const LOG: bool, const CORRECTION: u8, const POINTS: usize
         // `position`: origin + dir * (k dt), with t = k dt rounded as the scalar march
         // rounds it (the conversion of k is exact).
         let t = _mm256_mul_ps(_mm256_cvtepi32_ps(k), dt);
-        let p: [__m256; 3] = std::array::from_fn(|a| _mm256_add_ps(origin[a], _mm256_mul_ps(dir[a], t)));
+        let p: [__m256; 3] = std::array::from_fn(|a| _mm256_fmadd_ps(dir[a], t, origin[a]));
         // `VoxelBlock::value`: truncation is the floor of these non-negative positions.
         let cell: [__m256i; 3] = std::array::from_fn(|a| _mm256_cvttps_epi32(p[a]));
         let frac: [__m256; 3] = std::array::from_fn(|a| _mm256_sub_ps(p[a], _mm256_cvtepi32_ps(cell[a])));
@@ -469,14 +470,18 @@ unsafe fn run8_shaped<const LOG: bool, const CORRECTION: u8, const POINTS: usize
         // Each row's pair is used as soon as it is loaded; a shaded march keeps them for the
         // gradient, whose y and z differences have them as middle planes.
         let mut rows = [(one, one); 4];
-        let mut row = |i: usize, w: __m256| {
+        let mut row = |i: usize| {
             let (v0, v1) = gather_pairs(data, &o, [0, sy, sz, sy + sz][i] as isize);
             if SHADED {
                 rows[i] = (v0, v1);
             }
-            _mm256_mul_ps(_mm256_add_ps(_mm256_mul_ps(v0, ux), _mm256_mul_ps(v1, tx)), w)
+            _mm256_fmadd_ps(v1, tx, _mm256_mul_ps(v0, ux))
         };
-        let value = _mm256_add_ps(_mm256_add_ps(row(0, w00), row(1, w10)), _mm256_add_ps(row(2, w01), row(3, w11)));
+        let (r0, r1, r2, r3) = (row(0), row(1), row(2), row(3));
+        let value = _mm256_add_ps(
+            _mm256_fmadd_ps(r1, w10, _mm256_mul_ps(r0, w00)),
+            _mm256_fmadd_ps(r3, w11, _mm256_mul_ps(r2, w01)),
+        );
 
         let (alpha, visible) = opacity::<POINTS>(&wide, value);
         let keep = _mm256_and_ps(visible, _mm256_castsi256_ps(active));
@@ -493,7 +498,7 @@ unsafe fn run8_shaped<const LOG: bool, const CORRECTION: u8, const POINTS: usize
         // Lanes that add nothing add exact zeros: c + w * 0 = c.
         let w = _mm256_sub_ps(one, c[3]);
         for i in 0..4 {
-            c[i] = _mm256_add_ps(c[i], _mm256_mul_ps(w, _mm256_and_ps(s[i], keep)));
+            c[i] = _mm256_fmadd_ps(w, _mm256_and_ps(s[i], keep), c[i]);
         }
     }
     let c = c.map(|v| to_array(v));
@@ -510,7 +515,7 @@ unsafe fn run8_shaped<const LOG: bool, const CORRECTION: u8, const POINTS: usize
 ///
 /// # Safety
 /// The CPU must support AVX2 (`available()`).
-#[target_feature(enable = "avx2,popcnt")]
+#[target_feature(enable = "avx2,fma,popcnt")]
 pub unsafe fn samples8(bounds: &OwnedBox, rays: &[Ray; 8], dt: f32) -> ([i32; 8], [i32; 8]) {
     let origin: [__m256; 3] = std::array::from_fn(|a| lanes(|l| rays[l].origin[a]));
     let dir: [__m256; 3] = std::array::from_fn(|a| lanes(|l| rays[l].dir[a]));
@@ -557,7 +562,7 @@ pub unsafe fn samples8(bounds: &OwnedBox, rays: &[Ray; 8], dt: f32) -> ([i32; 8]
         let t = _mm256_mul_ps(_mm256_cvtepi32_ps(k), dt_v);
         let mut inside = _mm256_castsi256_ps(_mm256_set1_epi32(-1));
         for a in 0..3 {
-            let p = _mm256_add_ps(origin[a], _mm256_mul_ps(dir[a], t));
+            let p = _mm256_fmadd_ps(dir[a], t, origin[a]);
             let below_hi = if bounds.hi_closed[a] {
                 _mm256_cmp_ps::<_CMP_LE_OQ>(p, hi[a])
             } else {

@@ -256,7 +256,7 @@ impl Classifier {
         debug_assert!(below < self.segments.len());
         // SAFETY: below <= xs.len() and there are xs.len() + 1 segments.
         let s = unsafe { self.segments.get_unchecked(below) };
-        s.alpha + (v - s.x) * s.slope
+        (v - s.x).mul_add(s.slope, s.alpha)
     }
 
     /// Colour map at value `v` (straight colour).
@@ -278,7 +278,7 @@ impl Classifier {
         let i = (unsafe { f.to_int_unchecked::<u32>() } as usize).min(last - 1);
         let t = f - i as f32;
         let (a, d) = (self.colors[i], self.color_steps[i]);
-        [a[0] + t * d[0], a[1] + t * d[1], a[2] + t * d[2]]
+        [t.mul_add(d[0], a[0]), t.mul_add(d[1], a[1]), t.mul_add(d[2], a[2])]
     }
 
     /// True when the opacity is zero over the whole interval `[lo, hi]`: the maximum of a

@@ -63,8 +63,9 @@ impl<'a> VoxelBlock<'a> {
         // dependency chain is three levels shorter.
         let (ux, uy, uz) = (1.0 - tx, 1.0 - ty, 1.0 - tz);
         let (w00, w10, w01, w11) = (uy * uz, ty * uz, uy * tz, ty * tz);
-        let row = |off: usize, w: f32| (v(off) * ux + v(off + 1) * tx) * w;
-        (row(0, w00) + row(sy, w10)) + (row(sz, w01) + row(sy + sz, w11))
+        // Along x in each of the four rows, then the rows weighted, in fused multiply-adds.
+        let row = |off: usize| v(off + 1).mul_add(tx, v(off) * ux);
+        row(sy).mul_add(w10, row(0) * w00) + row(sy + sz).mul_add(w11, row(sz) * w01)
     }
 
     /// `value` at four positions at once (`p[axis][lane]`), lane by lane the same arithmetic,
@@ -91,11 +92,11 @@ impl<'a> VoxelBlock<'a> {
         let v = |off: usize| unsafe { *self.data.get_unchecked(off) };
         let w = |a: [f32; 4], b: [f32; 4]| -> [f32; 4] { std::array::from_fn(|l| a[l] * b[l]) };
         let (w00, w10, w01, w11) = (w(u[1], u[2]), w(t[1], u[2]), w(u[1], t[2]), w(t[1], t[2]));
-        let row = |off: usize, w: [f32; 4]| -> [f32; 4] {
-            std::array::from_fn(|l| (v(o[l] + off) * u[0][l] + v(o[l] + off + 1) * t[0][l]) * w[l])
+        let row = |off: usize| -> [f32; 4] {
+            std::array::from_fn(|l| v(o[l] + off + 1).mul_add(t[0][l], v(o[l] + off) * u[0][l]))
         };
-        let (r0, r1, r2, r3) = (row(0, w00), row(sy, w10), row(sz, w01), row(sy + sz, w11));
-        std::array::from_fn(|l| (r0[l] + r1[l]) + (r2[l] + r3[l]))
+        let (r0, r1, r2, r3) = (row(0), row(sy), row(sz), row(sy + sz));
+        std::array::from_fn(|l| r1[l].mul_add(w10[l], r0[l] * w00[l]) + r3[l].mul_add(w11[l], r2[l] * w01[l]))
     }
 
     /// Central-difference gradient of the interpolated field, one voxel either side, in units of

@@ -50,18 +50,14 @@ fn composite_row(row: &mut [[f32; 4]], y: usize, images: &[&PartialImage]) {
     }
 }
 
-/// Premultiplied to straight alpha, flattened to `height * width * 4` floats (in parallel over
-/// runs of pixels).
-pub fn straight_alpha(pixels: &[[f32; 4]]) -> Vec<f32> {
-    const RUN: usize = 4096;
-    let mut out = vec![0.0f32; pixels.len() * 4];
-    out.par_chunks_mut(4 * RUN).zip(pixels.par_chunks(RUN)).for_each(|(out, pixels)| {
-        for (o, p) in out.chunks_exact_mut(4).zip(pixels) {
+/// Premultiplied to straight alpha, flattened to `height * width * 4` floats: in place, in
+/// parallel over runs of pixels.
+pub fn straight_alpha(mut pixels: Vec<[f32; 4]>) -> Vec<f32> {
+    pixels.par_chunks_mut(4096).for_each(|run| {
+        for p in run {
             let a = p[3].min(1.0);
-            if a > 0.0 {
-                o.copy_from_slice(&[(p[0] / a).min(1.0), (p[1] / a).min(1.0), (p[2] / a).min(1.0), a]);
-            }
+            *p = if a > 0.0 { [(p[0] / a).min(1.0), (p[1] / a).min(1.0), (p[2] / a).min(1.0), a] } else { [0.0; 4] };
         }
     });
-    out
+    pixels.into_flattened()
 }

@@ -374,7 +374,7 @@ impl Renderer {
             );
             let ms = start.elapsed().as_secs_f64() * 1e3;
             let stats = FrameStats { ms, render_ms: ms, samples: r.samples, ..Default::default() };
-            Ok(Frame { width: p.view.width, height: p.view.height, image: straight_alpha(&r.pixels), stats })
+            Ok(Frame { width: p.view.width, height: p.view.height, image: straight_alpha(r.pixels), stats })
         })
     }
 
@@ -435,7 +435,7 @@ impl Renderer {
             .collect();
         let mut pixels = vec![[0.0f32; 4]; p.view.width * p.view.height];
         composite(&mut pixels, p.view.width, &partials);
-        let image = straight_alpha(&pixels);
+        let image = straight_alpha(pixels);
         stats.composite_ms = ms_since(composite_start);
         stats.ms = ms_since(start);
         Ok(Frame { width: p.view.width, height: p.view.height, image, stats })

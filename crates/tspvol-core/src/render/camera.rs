@@ -83,6 +83,10 @@ pub struct View {
     eye: [f32; 3],
     /// Orthographic: the direction of every ray in voxel and world space.
     parallel: ([f32; 3], [f32; 3]),
+    /// Pixel (x, y)'s ray as `base + x * dx + y * dy`: orthographic, its origin in voxel
+    /// space; perspective, its direction in world space before normalisation.
+    pixel: [[f64; 3]; 3],
+    inv_spacing: [f64; 3],
 }
 
 fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
@@ -139,7 +143,29 @@ impl View {
                 ([t * aspect, t], true)
             }
         };
+        // sx = (2 (x + 0.5) / width - 1) half[0] and sy = (1 - 2 (y + 0.5) / height) half[1]
+        // as x and y times a scale plus an offset, folded with the image plane's axes.
+        let (sx_scale, sx_offset) = (2.0 * half[0] / width as f64, half[0] / width as f64 - half[0]);
+        let (sy_scale, sy_offset) = (-2.0 * half[1] / height as f64, half[1] - half[1] / height as f64);
+        let pixel = if perspective {
+            [
+                std::array::from_fn(|a| forward[a] + sx_offset * right[a] + sy_offset * up[a]),
+                right.map(|r| sx_scale * r),
+                up.map(|u| sy_scale * u),
+            ]
+        } else {
+            let s = grid.spacing;
+            [
+                std::array::from_fn(|a| {
+                    (camera.position[a] - grid.origin[a] + sx_offset * right[a] + sy_offset * up[a]) / s[a]
+                }),
+                std::array::from_fn(|a| sx_scale * right[a] / s[a]),
+                std::array::from_fn(|a| sy_scale * up[a] / s[a]),
+            ]
+        };
         let view = View {
+            pixel,
+            inv_spacing: grid.spacing.map(|s| 1.0 / s),
             width,
             height,
             position: camera.position,
@@ -175,18 +201,19 @@ impl View {
     /// The ray through the centre of pixel (x, y); row 0 is the top.
     #[inline]
     pub fn ray(&self, x: usize, y: usize) -> Ray {
-        let sx = (2.0 * (x as f64 + 0.5) / self.width as f64 - 1.0) * self.half[0];
-        let sy = (1.0 - 2.0 * (y as f64 + 0.5) / self.height as f64) * self.half[1];
+        // Affine in the pixel's indices, with the constants folded in by `new`: no divisions
+        // (the renderer asks for each ray once per item that covers it).
+        let [base, dx, dy] = &self.pixel;
+        let (fx, fy) = (x as f64, y as f64);
+        let v: [f64; 3] = std::array::from_fn(|a| base[a] + fx * dx[a] + fy * dy[a]);
         if self.perspective {
-            let d: [f64; 3] = std::array::from_fn(|a| self.forward[a] + sx * self.right[a] + sy * self.up[a]);
-            let dir = normalize(d).expect("forward is a unit vector");
-            let voxel_dir = std::array::from_fn(|a| (dir[a] / self.spacing[a]) as f32);
+            let inv = 1.0 / dot(v, v).sqrt();
+            let dir = v.map(|c| c * inv);
+            let voxel_dir = std::array::from_fn(|a| (dir[a] * self.inv_spacing[a]) as f32);
             Ray { origin: self.eye, dir: voxel_dir, world_dir: dir.map(|v| v as f32) }
         } else {
             // The direction is the same for every ray, computed once by `new`.
-            let o: [f64; 3] = std::array::from_fn(|a| self.position[a] + sx * self.right[a] + sy * self.up[a]);
-            let voxel_origin = std::array::from_fn(|a| ((o[a] - self.origin[a]) / self.spacing[a]) as f32);
-            Ray { origin: voxel_origin, dir: self.parallel.0, world_dir: self.parallel.1 }
+            Ray { origin: v.map(|c| c as f32), dir: self.parallel.0, world_dir: self.parallel.1 }
         }
     }
 

@@ -258,8 +258,8 @@ struct Wide<'a> {
     classifier: &'a Classifier,
     xs: [__m256; 7],
     columns: [__m256; 3],
-    lo: __m256,
-    inv_width: __m256,
+    color_scale: __m256,
+    color_offset: __m256,
     last: __m256,
     last_index: __m256i,
     colors: *const [f32; 4],
@@ -279,8 +279,8 @@ impl<'a> Wide<'a> {
             classifier: c,
             xs,
             columns,
-            lo: _mm256_set1_ps(c.lo),
-            inv_width: _mm256_set1_ps(c.inv_width),
+            color_scale: _mm256_set1_ps(c.color_scale),
+            color_offset: _mm256_set1_ps(c.color_offset),
             last: _mm256_set1_ps(last as f32),
             last_index: _mm256_set1_epi32(last as i32 - 1),
             colors: c.colors.as_ptr(),
@@ -319,9 +319,8 @@ unsafe fn colour<const LOG: bool, const CORRECTION: u8>(w: &Wide, v: __m256, alp
     } else {
         v
     };
-    let u = _mm256_mul_ps(_mm256_sub_ps(x, w.lo), w.inv_width);
-    let u = _mm256_min_ps(_mm256_max_ps(u, zero), _mm256_set1_ps(1.0));
-    let f = _mm256_mul_ps(u, w.last);
+    let f = _mm256_fmadd_ps(x, w.color_scale, w.color_offset);
+    let f = _mm256_min_ps(_mm256_max_ps(f, zero), w.last);
     let i = _mm256_min_epi32(_mm256_cvttps_epi32(f), w.last_index);
     let t = _mm256_sub_ps(f, _mm256_cvtepi32_ps(i));
     let at = indices(_mm256_slli_epi32::<2>(i));

@@ -118,8 +118,8 @@ impl TransferFunction {
                     [b[0] - a[0], b[1] - a[1], b[2] - a[2], 0.0]
                 })
                 .collect(),
-            lo: lo as f32,
-            inv_width: (1.0 / (hi - lo)) as f32,
+            color_scale: ((self.colors.len() - 1) as f64 / (hi - lo)) as f32,
+            color_offset: (-lo * (self.colors.len() - 1) as f64 / (hi - lo)) as f32,
             log: self.scale == Scale::Log,
             correction: OpacityCorrection::new(dt),
         })
@@ -223,8 +223,10 @@ pub struct Classifier {
     /// to the next (zero after the last).
     pub(super) colors: Vec<[f32; 4]>,
     pub(super) color_steps: Vec<[f32; 4]>,
-    pub(super) lo: f32,
-    pub(super) inv_width: f32,
+    /// The colour map's position of a value, `x * color_scale + color_offset` (in table
+    /// entries, clamped to the table).
+    pub(super) color_scale: f32,
+    pub(super) color_offset: f32,
     pub(super) log: bool,
     pub(super) correction: OpacityCorrection,
 }
@@ -271,10 +273,9 @@ impl Classifier {
         } else {
             v
         };
-        let u = ((x - self.lo) * self.inv_width).clamp(0.0, 1.0);
         let last = self.colors.len() - 1;
-        let f = u * last as f32;
-        // SAFETY: f is in [0, last] (u is clamped and not NaN: v is finite).
+        let f = x.mul_add(self.color_scale, self.color_offset).clamp(0.0, last as f32);
+        // SAFETY: f is in [0, last] (clamped, and not NaN: v is finite, x at worst -inf).
         let i = (unsafe { f.to_int_unchecked::<u32>() } as usize).min(last - 1);
         let t = f - i as f32;
         let (a, d) = (self.colors[i], self.color_steps[i]);

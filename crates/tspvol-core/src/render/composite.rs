@@ -41,12 +41,29 @@ fn composite_row(row: &mut [[f32; 4]], y: usize, images: &[&PartialImage]) {
     for image in images {
         let Some(src) = image.row(y) else { continue };
         for (d, s) in row[image.x0..image.x0 + image.width].iter_mut().zip(src) {
-            let t = 1.0 - d[3];
-            d[0] += t * s[0];
-            d[1] += t * s[1];
-            d[2] += t * s[2];
-            d[3] += t * s[3];
+            over(d, s);
         }
+    }
+}
+
+/// `d += (1 - d.alpha) s`, one pixel in one 128-bit register (SSE2, which every x86-64 CPU
+/// has); the compiler's own vectorisation spreads pixels over lanes with a load per channel.
+#[inline(always)]
+fn over(d: &mut [f32; 4], s: &[f32; 4]) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::*;
+        // SAFETY: SSE2 is part of x86-64; both pointers are to four floats.
+        unsafe {
+            let dv = _mm_loadu_ps(d.as_ptr());
+            let t = _mm_sub_ps(_mm_set1_ps(1.0), _mm_shuffle_ps::<0b11_11_11_11>(dv, dv));
+            _mm_storeu_ps(d.as_mut_ptr(), _mm_add_ps(dv, _mm_mul_ps(t, _mm_loadu_ps(s.as_ptr()))));
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        let t = 1.0 - d[3];
+        *d = std::array::from_fn(|i| d[i] + t * s[i]);
     }
 }
 

@@ -22,7 +22,7 @@ DIFFERENCES = [
      "`num_samples` evenly spaced samples in every cell a ray crosses, so the spacing varies along a ray; the "
      "integer closest to step 0.5 is taken (mean spacing in the table)"),
     ("interpolation",
-     "trilinear in float32 on the voxel values",
+     "trilinear in float32 on the voxel values (fused multiply-adds, rounded once each)",
      "trilinear on values quantised to 15-bit fixed point (scalar shifted and scaled to the table range)",
      "trilinear by the OpenGL texture unit (llvmpipe) on a float texture",
      "values averaged to cell vertices first (each vertex the mean of the 8 cells around it), then trilinear: "

@@ -16,7 +16,7 @@ pub struct Grid {
 
 impl Grid {
     pub fn new(dims: [usize; 3], spacing: [f64; 3], origin: [f64; 3]) -> Result<Grid> {
-        if dims.iter().any(|&n| n == 0) {
+        if dims.contains(&0) {
             return Err(Error::Shape(format!(
                 "the grid has an empty axis: (nz, ny, nx) = ({}, {}, {})",
                 dims[2], dims[1], dims[0]

@@ -1,6 +1,6 @@
 //! Eight rays at once in AVX2: `March::run` for eight rays, lane by lane the same operations in
-//! the same order (no fused multiply-add, which would round differently), so the same pixels bit
-//! for bit and the same sample counts as the scalar march and the reference renderer.
+//! the same order (fused multiply-adds exactly where `March::run` has `mul_add`), so the same
+//! pixels bit for bit and the same sample counts as the scalar march and the reference renderer.
 //!
 //! Everything per sample is eight wide: positions, cell indices and fractions, trilinear
 //! interpolation, the piecewise-linear opacity (segments looked up with a register permute),
@@ -249,7 +249,7 @@ unsafe fn opacity<const POINTS: usize>(w: &Wide, v: __m256) -> (__m256, __m256) 
 }
 
 /// The classifier's constants as vectors, set up once per march: opacity points, the segment
-/// columns (their first eight entries) and the colour map's range. Read from the classifier
+/// columns (their first eight entries) and the colour map's scale, offset and tables. Read from the classifier
 /// inside the loop they would be loaded again at every step (the compiler cannot tell that the
 /// stores of lane offsets leave them alone), on the sample's dependency chain; as locals they
 /// are registers or loads from the stack that do not wait for anything. Measured on the

@@ -114,54 +114,6 @@ unsafe fn lerp(a: __m256, b: __m256, t: __m256) -> __m256 {
     _mm256_add_ps(a, _mm256_mul_ps(t, _mm256_sub_ps(b, a)))
 }
 
-/// `VoxelBlock::gradient` eight wide, the same arithmetic lane by lane. `o` is the offset of the
-/// samples' cells, `frac` their fractions, `rows` the x pairs that the interpolation read at
-/// offsets 0, sy, sz and sy + sz from the cell (they are the middle planes of the y and z
-/// differences).
-///
-/// # Safety
-/// Every lane's cell must have a voxel below and two above it in each axis inside the block.
-#[inline]
-#[target_feature(enable = "avx2,fma,popcnt")]
-unsafe fn gradient(
-    data: *const f32,
-    o: &[i32; 8],
-    frac: [__m256; 3],
-    strides: (usize, usize),
-    rows: [(__m256, __m256); 4],
-) -> [__m256; 3] {
-    let (sy, sz) = (strides.0 as isize, strides.1 as isize);
-    let [tx, ty, tz] = frac;
-    let pairs = |shift: isize| gather_pairs(data, o, shift);
-    let half = _mm256_set1_ps(0.5);
-    let difference = |planes: [__m256; 4], t: __m256| {
-        let [below, at, above, beyond] = planes;
-        _mm256_mul_ps(half, _mm256_sub_ps(lerp(above, beyond, t), lerp(below, at, t)))
-    };
-    // `VoxelBlock::gradient`'s `plane`: across axis a (fraction ta), then axis b (tb), from
-    // the corners at 0, +a, +b, +a+b.
-    let plane = |c00, ca, cb, cab, ta, tb| lerp(lerp(c00, ca, ta), lerp(cb, cab, ta), tb);
-    // x (a = y, b = z): planes at x - 1 ..= x + 2; each of the four (y, z) corners is four
-    // neighbours along x, one 16-byte load a lane.
-    let corner = |shift: isize| gather_quads(data, o, shift - 1);
-    let (c00, c10, c01, c11) = (corner(0), corner(sy), corner(sz), corner(sy + sz));
-    let gx = difference(std::array::from_fn(|j| plane(c00[j], c10[j], c01[j], c11[j], ty, tz)), tx);
-    // y (a = z, b = x): planes at y - 1 ..= y + 2, from the x pairs at z and z + 1.
-    let plane_y = |(z0, z1): ((__m256, __m256), (__m256, __m256))| plane(z0.0, z1.0, z0.1, z1.1, tz, tx);
-    let [r00, r10, r01, r11] = rows;
-    let gy = difference(
-        [(pairs(-sy), pairs(sz - sy)), (r00, r01), (r10, r11), (pairs(2 * sy), pairs(2 * sy + sz))].map(plane_y),
-        ty,
-    );
-    // z (a = x, b = y): planes at z - 1 ..= z + 2, from the x pairs at y and y + 1.
-    let plane_z = |(y0, y1): ((__m256, __m256), (__m256, __m256))| plane(y0.0, y0.1, y1.0, y1.1, tx, ty);
-    let gz = difference(
-        [(pairs(-sz), pairs(sy - sz)), (r00, r10), (r01, r11), (pairs(2 * sz), pairs(2 * sz + sy))].map(plane_z),
-        tz,
-    );
-    [gx, gy, gz]
-}
-
 /// `Shading::apply` eight wide for world-space gradients `g` and view directions `view`.
 #[inline]
 #[target_feature(enable = "avx2,fma,popcnt")]
@@ -428,6 +380,46 @@ unsafe fn run8_shaped<const LOG: bool, const CORRECTION: u8, const POINTS: usize
     let view: [__m256; 3] = std::array::from_fn(|a| lanes(|l| rays[l].world_dir[a]));
     let inv_spacing: [__m256; 3] = march.inv_spacing.map(|v| _mm256_set1_ps(v));
 
+    // `VoxelBlock::gradient` eight wide, the same arithmetic lane by lane: `o` the offsets of
+    // the samples' cells, `frac` their fractions, `rows` the x pairs that the interpolation read
+    // at offsets 0, sy, sz and sy + sz from the cell (the middle planes of the y and z
+    // differences). A closure rather than a function: as a call of its own (target-feature
+    // functions cannot be inlined always) it took a third of a shaded frame.
+    // SAFETY (of its loads): every lane's cell has a voxel below and two above it in each axis
+    // inside the block, as for the interpolation.
+    let gradient = |o: &[i32; 8], frac: [__m256; 3], rows: [(__m256, __m256); 4]| -> [__m256; 3] {
+        let (sy, sz) = (sy as isize, sz as isize);
+        let [tx, ty, tz] = frac;
+        let pairs = |shift: isize| gather_pairs(data, o, shift);
+        let half = _mm256_set1_ps(0.5);
+        let difference = |planes: [__m256; 4], t: __m256| {
+            let [below, at, above, beyond] = planes;
+            _mm256_mul_ps(half, _mm256_sub_ps(lerp(above, beyond, t), lerp(below, at, t)))
+        };
+        // `VoxelBlock::gradient`'s `plane`: across axis a (fraction ta), then axis b (tb), from
+        // the corners at 0, +a, +b, +a+b.
+        let plane = |c00, ca, cb, cab, ta, tb| lerp(lerp(c00, ca, ta), lerp(cb, cab, ta), tb);
+        // x (a = y, b = z): planes at x - 1 ..= x + 2; each of the four (y, z) corners is four
+        // neighbours along x, one 16-byte load a lane.
+        let corner = |shift: isize| gather_quads(data, o, shift - 1);
+        let (c00, c10, c01, c11) = (corner(0), corner(sy), corner(sz), corner(sy + sz));
+        let gx = difference(std::array::from_fn(|j| plane(c00[j], c10[j], c01[j], c11[j], ty, tz)), tx);
+        // y (a = z, b = x): planes at y - 1 ..= y + 2, from the x pairs at z and z + 1.
+        let plane_y = |(z0, z1): ((__m256, __m256), (__m256, __m256))| plane(z0.0, z1.0, z0.1, z1.1, tz, tx);
+        let [r00, r10, r01, r11] = rows;
+        let gy = difference(
+            [(pairs(-sy), pairs(sz - sy)), (r00, r01), (r10, r11), (pairs(2 * sy), pairs(2 * sy + sz))].map(plane_y),
+            ty,
+        );
+        // z (a = x, b = y): planes at z - 1 ..= z + 2, from the x pairs at y and y + 1.
+        let plane_z = |(y0, y1): ((__m256, __m256), (__m256, __m256))| plane(y0.0, y0.1, y1.0, y1.1, tx, ty);
+        let gz = difference(
+            [(pairs(-sz), pairs(sy - sz)), (r00, r10), (r01, r11), (pairs(2 * sz), pairs(2 * sz + sy))].map(plane_z),
+            tz,
+        );
+        [gx, gy, gz]
+    };
+
     let wide = Wide::new(march.classifier);
     let mut c: [__m256; 4] = std::array::from_fn(|i| lanes(|l| acc[l][i]));
     let mut taken = 0u64;
@@ -490,7 +482,7 @@ unsafe fn run8_shaped<const LOG: bool, const CORRECTION: u8, const POINTS: usize
         }
         let mut s = colour::<LOG, CORRECTION>(&wide, value, alpha);
         if let (true, Some(shading)) = (SHADED, march.shading) {
-            let g = gradient(data, &o, frac, (sy, sz), rows);
+            let g = gradient(&o, frac, rows);
             let g: [__m256; 3] = std::array::from_fn(|a| _mm256_mul_ps(g[a], inv_spacing[a]));
             s = shade(shading, s, g, &view);
         }

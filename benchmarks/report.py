@@ -326,7 +326,9 @@ def _optimisations() -> list[str]:
         lines.append(f"| {change} | {g:.2f} | {g * 1e9 / 22.17e6:.0f} | {'' if msps is None else f'{msps:.1f}'} |")
     lines += ["", "Per sample counts include the tree's build. Shaded frames take the same "
               "eight-lane march (gradient and Blinn-Phong eight wide): the shaded `profile_render` frame went from "
-              "12.6 to 34.5 M samples/s on one thread (runs minutes apart).", ""]
+              "12.6 to 34.5 M samples/s on one thread (runs minutes apart); on the peer-shaped frame below, the gradient "
+              "written as a closure inside the march (as a function of its own it was not inlined) took shaded frames "
+              "from 39.3 to 43.9 M samples/s (side by side, best of two rounds).", ""]
     if OPTIMISATIONS_2_MSPS:
         lines += ["Then on the frame `profile_render` draws now, shaped like the peer frame above (a smooth 256^3 "
                   "field, 512 x 512, 44.6 M samples, a 256-entry colour table, the same kind of opacity ramp, "

@@ -40,6 +40,13 @@ impl OwnedBox {
         OwnedBox::new([0; 3], dims, dims)
     }
 
+    /// Two ulps of the largest coordinate of the box along axis `a` (and at least of 1): a
+    /// bound on how far a rounded f32 sample position near the box is from the exact one.
+    #[inline]
+    pub(super) fn position_ulps(&self, a: usize) -> f32 {
+        (self.lo[a].abs().max(self.hi[a].abs()) + 1.0) * (2.0 * f32::EPSILON)
+    }
+
     /// Corners in voxel space, for footprints.
     pub fn corners(&self) -> ([f64; 3], [f64; 3]) {
         (self.lo.map(|v| v as f64), self.hi.map(|v| v as f64))
@@ -68,8 +75,11 @@ impl OwnedBox {
             if ta > tb {
                 std::mem::swap(&mut ta, &mut tb);
             }
-            t0 = t0.max(ta);
-            t1 = t1.min(tb);
+            // The positions are rounded to f32: near a face their error is up to an ulp of the
+            // face's coordinate, which along a ray that grazes the face is a long way in t.
+            let widen = self.position_ulps(a) as f64 / d.abs();
+            t0 = t0.max(ta - widen);
+            t1 = t1.min(tb + widen);
         }
         let dt64 = dt as f64;
         // Samples of slack for the slab's rounding; truncating conversions stand in for

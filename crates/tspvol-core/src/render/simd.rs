@@ -521,10 +521,17 @@ pub unsafe fn samples8(bounds: &OwnedBox, rays: &[Ray; 8], dt: f32) -> ([i32; 8]
         let parallel = _mm256_cmp_ps::<_CMP_EQ_OQ>(d, zero);
         let out = _mm256_or_ps(_mm256_cmp_ps::<_CMP_LT_OQ>(o, lo), _mm256_cmp_ps::<_CMP_GT_OQ>(o, hi));
         miss = _mm256_or_ps(miss, _mm256_and_ps(parallel, out));
-        let ta = _mm256_div_ps(_mm256_sub_ps(lo, o), d);
-        let tb = _mm256_div_ps(_mm256_sub_ps(hi, o), d);
-        let near = _mm256_blendv_ps(_mm256_min_ps(ta, tb), _mm256_set1_ps(f32::NEG_INFINITY), parallel);
-        let far = _mm256_blendv_ps(_mm256_max_ps(ta, tb), inf, parallel);
+        // An estimate: products with 1 / d (lanes with d = 0 are replaced below).
+        let inv = _mm256_div_ps(_mm256_set1_ps(1.0), d);
+        let ta = _mm256_mul_ps(_mm256_sub_ps(lo, o), inv);
+        let tb = _mm256_mul_ps(_mm256_sub_ps(hi, o), inv);
+        // The positions are rounded to f32: near a face their error is up to an ulp of the
+        // face's coordinate, which along a ray that grazes the face is a long way in t.
+        let widen = _mm256_mul_ps(_mm256_set1_ps(bounds.position_ulps(a)), _mm256_andnot_ps(_mm256_set1_ps(-0.0), inv));
+        let near = _mm256_sub_ps(_mm256_min_ps(ta, tb), widen);
+        let far = _mm256_add_ps(_mm256_max_ps(ta, tb), widen);
+        let near = _mm256_blendv_ps(near, _mm256_set1_ps(f32::NEG_INFINITY), parallel);
+        let far = _mm256_blendv_ps(far, inf, parallel);
         t0 = _mm256_max_ps(t0, near);
         t1 = _mm256_min_ps(t1, far);
     }
@@ -712,6 +719,54 @@ mod tests {
         }
         // The rays exercised both ends: most meet the box, some are stopped by opacity.
         assert!(lanes_used > 6000 && lanes_stopped > 300, "{lanes_used} lanes used, {lanes_stopped} stopped");
+    }
+
+    /// Rays that graze a face (one direction component between 1e-7 and 1e-3) and cross its
+    /// plane near the box's edge, where a run can be a few samples long and the slab estimate
+    /// of where it starts is furthest from the decision on the f32 positions: the runs of
+    /// `samples8` and `samples` against every sample tested one by one.
+    #[test]
+    fn runs_of_grazing_rays_equal_the_samples_tested_one_by_one() {
+        if !available() {
+            return;
+        }
+        let mut rng = Rng(0x7f4a7c159e3779b9);
+        let dims = [300, 200, 100];
+        let bounds = OwnedBox::new([100, 50, 0], [200, 150, 100], dims);
+        let dt = 0.5f32;
+        let (mut short, mut checked) = (0, 0);
+        for _ in 0..400 {
+            let rays: [Ray; 8] = std::array::from_fn(|_| {
+                // Nearly along y, grazing x = 100 from below; crossing it at some y inside the
+                // box, near its top face y = 150 now and then.
+                let tiny = 10f32.powf(-7.0 + 4.0 * rng.next());
+                let d = [tiny, 1.0, 0.02 * (rng.next() - 0.5)];
+                let n = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+                let dir = d.map(|v| v / n);
+                let cross_y = if rng.next() < 0.5 { 150.0 - 4.0 * rng.next() } else { 50.0 + 100.0 * rng.next() };
+                let back = cross_y - 20.0 - 100.0 * rng.next();
+                // At y = back the ray is this far short of the plane x = 100.
+                let gap = (cross_y - back) / dir[1] * dir[0];
+                Ray { origin: [100.0 - gap, back, 50.0 + 40.0 * (rng.next() - 0.5)], dir, world_dir: dir }
+            });
+            let (k0, k1) = unsafe { samples8(&bounds, &rays, dt) };
+            for l in 0..8 {
+                let inside: Vec<i32> =
+                    (0..2000).filter(|&k| bounds.contains(crate::render::raycast::position(&rays[l], k, dt))).collect();
+                let want = match (inside.first(), inside.last()) {
+                    (Some(&a), Some(&b)) => {
+                        assert_eq!((b - a + 1) as usize, inside.len(), "a run has a gap");
+                        (a, b)
+                    }
+                    _ => (1, 0),
+                };
+                short += (want.0 <= want.1 && want.1 - want.0 < 8) as usize;
+                checked += 1;
+                assert_eq!((k0[l], k1[l]), want, "samples8, lane {l}, ray {:?}", rays[l]);
+                assert_eq!(bounds.samples(&rays[l], dt).unwrap_or((1, 0)), want, "samples, ray {:?}", rays[l]);
+            }
+        }
+        assert!(short > 50, "{short} short runs of {checked}");
     }
 
     /// Eight lanes of `samples` against the scalar one, on rays that start inside the box, run

@@ -291,24 +291,23 @@ OPTIMISATIONS = [
 
 # The second series, on the frame `profile_render` now draws (the peer frame's shape: 256^3, 512 x 512,
 # 44.6 M samples, a 256-entry colour table, bricks resident, a new camera each frame): each build's
-# M samples/s on one thread, all builds taking turns in the same rounds of one run (best of the rounds).
+# M samples/s on one thread, all builds taking turns in the same rounds of one run (best of the rounds):
+# (change, commit, M samples/s).
 OPTIMISATIONS_2 = [
-    ("the eight-lane march as the first series left it", "aa3127e"),
+    ("the eight-lane march as the first series left it", "aa3127e", 85.0),
     ("each lane walks its own run from its own first sample (lanes start together); the classifier's "
      "constants as vector locals set up once per packet (inside the loop they were reloaded at every step "
      "behind a pointer, on the sample's dependency chain); colour-row offsets scaled before they go through "
-     "memory", "cc5889f"),
-    ("the colour tables' addresses with the other constants", "c6937f3"),
-    ("half a sample of slack in the packets' slab estimates instead of two (each walk a step shorter)", "0190773"),
+     "memory", "cc5889f", 91.4),
+    ("the colour tables' addresses with the other constants", "c6937f3", 92.5),
+    ("half a sample of slack in the packets' slab estimates instead of two (each walk a step shorter)", "0190773", 93.7),
     ("fused multiply-adds for positions, the x lerps, the opacity segment, the colour lerp and compositing, "
-     "in both marches alike (bit-identical; the scalar march compiled for FMA at run time)", "a5f6838"),
-    ("straight alpha in place and in parallel", "a4d453a"),
-    ("`View::ray` affine in the pixel's indices (no divisions per ray)", "2dd737d"),
-    ("the colour map's position as one fused multiply-add", "4f09b9b"),
-    ("partial images composited a pixel to a 128-bit register", "54ef893"),
+     "in both marches alike (bit-identical; the scalar march compiled for FMA at run time)", "a5f6838", 98.5),
+    ("straight alpha in place and in parallel", "a4d453a", 99.8),
+    ("`View::ray` affine in the pixel's indices (no divisions per ray)", "2dd737d", 100.5),
+    ("the colour map's position as one fused multiply-add", "4f09b9b", 102.8),
+    ("partial images composited a pixel to a 128-bit register", "54ef893", 103.3),
 ]
-OPTIMISATIONS_2_MSPS = {"aa3127e": 85.0, "cc5889f": 91.4, "c6937f3": 92.5, "0190773": 93.7, "a5f6838": 98.5,
-                        "a4d453a": 99.8, "2dd737d": 100.5, "4f09b9b": 102.8, "54ef893": 103.3}
 
 
 def _optimisations() -> list[str]:
@@ -329,15 +328,15 @@ def _optimisations() -> list[str]:
               "12.6 to 34.5 M samples/s on one thread (runs minutes apart); on the peer-shaped frame below, the gradient "
               "written as a closure inside the march (as a function of its own it was not inlined) took shaded frames "
               "from 39.3 to 43.9 M samples/s (side by side, best of two rounds).", ""]
-    if OPTIMISATIONS_2_MSPS:
+    if OPTIMISATIONS_2:
         lines += ["Then on the frame `profile_render` draws now, shaped like the peer frame above (a smooth 256^3 "
                   "field, 512 x 512, 44.6 M samples, a 256-entry colour table, the same kind of opacity ramp, "
                   "bricks resident and a new camera every frame): each commit's build, all of them taking turns in "
                   "three rounds of one run (best of the three), so side by side. Each step keeps the eight-lane and "
                   "the scalar march bit-identical.", "",
                   "| change | commit | M samples/s, 1 thread |", "|---|---|---|"]
-        for change, commit in OPTIMISATIONS_2:
-            lines.append(f"| {change} | `{commit}` | {OPTIMISATIONS_2_MSPS[commit]:.1f} |")
+        for change, commit, msps in OPTIMISATIONS_2:
+            lines.append(f"| {change} | `{commit}` | {msps:.1f} |")
         lines.append("")
     return lines
 

@@ -437,7 +437,7 @@ unsafe fn run8_shaped<const LOG: bool, const CORRECTION: u8, const POINTS: usize
         taken += mask.count_ones() as u64;
 
         // `position`: origin + dir * (k dt), with t = k dt rounded as the scalar march
-        // rounds it (the conversion of k is exact).
+        // rounds it (the conversion rounds to nearest, as `k as f32` does).
         let t = _mm256_mul_ps(_mm256_cvtepi32_ps(k), dt);
         let p: [__m256; 3] = std::array::from_fn(|a| _mm256_fmadd_ps(dir[a], t, origin[a]));
         // `VoxelBlock::value`: truncation is the floor of these non-negative positions.

@@ -11,6 +11,7 @@
 from . import datasets, errors
 from .camera import Camera
 from .render import DEFAULT_MEMORY_BUDGET, Frame, Renderer
+from .settings import RenderSettings
 from .transfer import TransferFunction
 from .tree import Tree, build, open
 
@@ -20,6 +21,7 @@ __all__ = [
     "Camera",
     "DEFAULT_MEMORY_BUDGET",
     "Frame",
+    "RenderSettings",
     "Renderer",
     "TransferFunction",
     "Tree",

@@ -2,25 +2,30 @@
 
 from __future__ import annotations
 
-import math
+import numbers
 from dataclasses import dataclass
 from typing import Any
 
-from .errors import CameraError, InputTypeError
+from . import _core
+from ._defaults import DEFAULT_AZIMUTH, DEFAULT_ELEVATION, DEFAULT_ZOOM
+from .errors import InputTypeError
 
 __all__ = ["Camera"]
 
 
 def _vec(value: Any, what: str) -> tuple[float, float, float]:
-    try:
-        v = tuple(float(x) for x in value)
-    except (TypeError, ValueError):
-        raise InputTypeError(f"camera {what} must be three numbers, got {value!r}") from None
-    if len(v) != 3:
-        raise InputTypeError(f"camera {what} must be three numbers, got {len(v)}")
-    if not all(math.isfinite(x) for x in v):
-        raise CameraError(f"camera {what} must be finite, got {v}")
-    return v  # type: ignore[return-value]
+    if isinstance(value, (str, bytes)) or not hasattr(value, "__iter__"):
+        raise InputTypeError(f"camera {what} must be three numbers, got {value!r}")
+    v = tuple(value)
+    if len(v) != 3 or any(isinstance(x, bool) or not isinstance(x, numbers.Real) for x in v):
+        raise InputTypeError(f"camera {what} must be three numbers, got {value!r}")
+    return tuple(float(x) for x in v)  # type: ignore[return-value]
+
+
+def _number(value: Any, what: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise InputTypeError(f"{what} must be a number, got {value!r}")
+    return float(value)
 
 
 @dataclass(frozen=True)
@@ -45,27 +50,22 @@ class Camera:
         for name in ("fov", "height"):
             v = getattr(self, name)
             if v is not None:
-                if isinstance(v, bool) or not isinstance(v, (int, float)):
-                    raise InputTypeError(f"camera {name} must be a number or None, got {v!r}")
-                object.__setattr__(self, name, float(v))
-        if self.fov is not None and not (0.0 < self.fov < 180.0):
-            raise CameraError(f"camera fov must be in (0, 180) degrees, got {self.fov}")
-        if self.height is not None and not (math.isfinite(self.height) and self.height > 0):
-            raise CameraError(f"camera height must be finite and > 0, got {self.height}")
+                object.__setattr__(self, name, _number(v, f"camera {name}"))
+        _core.check_camera(self)
 
     @property
     def perspective(self) -> bool:
         return self.fov is not None
 
     @classmethod
-    def orbit(cls, tree, azimuth: float = 30.0, elevation: float = 20.0, zoom: float = 1.0, fov: float | None = None) -> "Camera":
+    def orbit(cls, tree, azimuth: float = DEFAULT_AZIMUTH, elevation: float = DEFAULT_ELEVATION,
+              zoom: float = DEFAULT_ZOOM, fov: float | None = None) -> "Camera":
         """A camera framing the whole volume of ``tree``, looking at the grid's centre from the
         direction (cos(el) sin(az), sin(el), cos(el) cos(az)); azimuth 0 is on the +z side."""
         core = getattr(tree, "_core", None)
         if core is None:
             raise InputTypeError(f"Camera.orbit needs a tspvol.Tree, got {type(tree).__name__}")
-        position, look_at, up, height = core.orbit(float(azimuth), float(elevation), float(zoom), None if fov is None else float(fov))
+        position, look_at, up, height = core.orbit(
+            _number(azimuth, "azimuth"), _number(elevation, "elevation"), _number(zoom, "zoom"),
+            None if fov is None else _number(fov, "fov"))
         return cls(tuple(position), tuple(look_at), tuple(up), fov=fov, height=height)
-
-    def _core_args(self):
-        return (self.position, self.look_at, self.up, self.fov, self.height)

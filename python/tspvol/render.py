@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 import numbers
 from typing import Any, Iterable, Iterator
 
@@ -12,6 +11,7 @@ from . import _core
 from ._units import parse_bytes
 from .camera import Camera
 from .errors import InputTypeError, ParameterError
+from .settings import RenderSettings
 from .transfer import TransferFunction
 from .tree import Tree, _step, _tolerance
 
@@ -82,57 +82,61 @@ class Frame:
         )
 
 
-#: Largest image side the renderer accepts.
-MAX_IMAGE_SIDE = 16384
-
-
-def _size(value: Any, what: str) -> int:
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
-        raise InputTypeError(f"{what} must be an integer number of pixels, got {value!r}")
-    if not 1 <= value <= MAX_IMAGE_SIDE:
-        raise ParameterError(f"image size: {what} must be 1 to {MAX_IMAGE_SIDE} pixels, got {value}")
-    return int(value)
+#: The value of a keyword argument left out (None is a value of some: camera=None is the default).
+_UNSET: Any = object()
 
 
 class Renderer:
     """Renders frames of a :class:`Tree` with the TSP algorithm (and, for comparison, with the
     plain reference ray march).
 
+    The frame is described by one :class:`RenderSettings`: ``Renderer(tree, settings)``, or the
+    settings' fields as keyword arguments (``Renderer(tree, 300, 300, camera, tf)``), or both
+    (the keywords then change the given settings). ``renderer.settings = s`` replaces them all at
+    once; the properties ``camera``, ``transfer_function``, ``size``, ``step``, ``shading`` and
+    ``background`` change one field the same way. Changing a setting that alters pixels drops
+    the reusable partial images.
+
     Partial images and bricks are cached under one byte budget (``memory_budget``, bytes or a
     string such as ``"512MB"``; None = ``DEFAULT_MEMORY_BUDGET``, 512 MiB). Rendering step t+1
-    after step t reuses every cached partial image whose time span covers t+1. Changing a
-    setting that alters pixels (camera, size, transfer function, step, shading) drops the
-    reusable images. ``prefetch`` (default: on for trees read from a store) reads the bricks of
-    the next and previous steps on a background thread while a frame is shown.
+    after step t reuses every cached partial image whose time span covers t+1. ``prefetch``
+    (default: on for trees read from a store) reads the bricks of the next and previous steps
+    on a background thread while a frame is shown.
     """
 
     def __init__(
         self,
         tree: Tree,
-        width: int = 512,
-        height: int = 512,
-        camera: Camera | None = None,
-        transfer_function: TransferFunction | None = None,
-        step: float = 0.5,
-        shading: bool = False,
-        background=(0.0, 0.0, 0.0),
+        width: int | RenderSettings = _UNSET,
+        height: int = _UNSET,
+        camera: Camera | None = _UNSET,
+        transfer_function: TransferFunction | None = _UNSET,
+        step: float = _UNSET,
+        shading: bool = _UNSET,
+        background=_UNSET,
         memory_budget: int | str | None = None,
+        mode: str = _UNSET,
         *,
+        settings: RenderSettings | None = None,
+        termination: float = _UNSET,
         threads: int | None = None,
-        termination: float = _core.DEFAULT_TERMINATION,
         prefetch: bool | None = None,
     ):
         if not isinstance(tree, Tree):
             raise InputTypeError(f"tree must be a tspvol.Tree, got {type(tree).__name__}")
+        if isinstance(width, RenderSettings):
+            if settings is not None:
+                raise InputTypeError("settings given twice: as the second argument and as settings=")
+            settings, width = width, _UNSET
+        if settings is not None and not isinstance(settings, RenderSettings):
+            raise InputTypeError(f"settings must be a tspvol.RenderSettings, got {type(settings).__name__}")
+        given = dict(width=width, height=height, camera=camera, transfer_function=transfer_function, step=step,
+                     shading=shading, background=background, mode=mode, termination=termination)
+        changes = {k: v for k, v in given.items() if v is not _UNSET}
+        base = settings if settings is not None else RenderSettings()
+        chosen = base.replace(**changes) if changes else base
         self._tree = tree
-        self._width = _size(width, "width")
-        self._height = _size(height, "height")
-        self._camera = self._check_camera(camera if camera is not None else Camera.orbit(tree))
-        self._tf = self._check_tf(transfer_function if transfer_function is not None else TransferFunction())
-        self._step = _tolerance(step, "step")
-        self._shading = bool(shading)
-        self._termination = _tolerance(termination, "termination")
-        self.background = self._check_background(background)
+        self._settings = chosen.resolve(tree)
         budget = DEFAULT_MEMORY_BUDGET if memory_budget is None else parse_bytes(memory_budget)
         if budget > 2**62:
             raise ParameterError(f"memory_budget of {budget} bytes is beyond any machine")
@@ -141,55 +145,26 @@ class Renderer:
         if prefetch is None:
             prefetch = tree.path is not None
         self._core = _core.CoreRenderer(
-            tree._core, self._settings(), budget, None if threads is None else int(threads), bool(prefetch)
+            tree._core, self._settings, budget, None if threads is None else int(threads), bool(prefetch)
         )
 
     # -- settings ---------------------------------------------------------------------------
-    @staticmethod
-    def _check_camera(camera: Any) -> Camera:
-        if not isinstance(camera, Camera):
-            raise InputTypeError(f"camera must be a tspvol.Camera, got {type(camera).__name__}")
-        return camera
+    @property
+    def settings(self) -> RenderSettings:
+        """Every setting of the frames, with the camera and transfer function as chosen for
+        the tree."""
+        return self._settings
 
-    @staticmethod
-    def _check_tf(tf: Any) -> TransferFunction:
-        if not isinstance(tf, TransferFunction):
-            raise InputTypeError(f"transfer_function must be a tspvol.TransferFunction, got {type(tf).__name__}")
-        return tf
+    @settings.setter
+    def settings(self, settings: RenderSettings) -> None:
+        if not isinstance(settings, RenderSettings):
+            raise InputTypeError(f"settings must be a tspvol.RenderSettings, got {type(settings).__name__}")
+        resolved = settings.resolve(self._tree)
+        self._core.set_settings(resolved)  # checks everything first, then applies it all
+        self._settings = resolved
 
-    @staticmethod
-    def _check_background(bg: Any) -> tuple[float, float, float]:
-        try:
-            c = tuple(float(v) for v in bg)
-        except (TypeError, ValueError):
-            raise InputTypeError(f"background must be an RGB triple, got {bg!r}") from None
-        if len(c) != 3 or not all(0.0 <= v <= 1.0 for v in c):
-            raise ParameterError(f"background must be three values in [0, 1], got {bg!r}")
-        return c  # type: ignore[return-value]
-
-    def _diagonal(self) -> float:
-        t = self._tree
-        _, nz, ny, nx = t.shape
-        return math.sqrt(sum(((n - 1) * s) ** 2 for n, s in zip((nx, ny, nz), t.spacing)))
-
-    def _settings(self) -> tuple:
-        tf = self._tf
-        opacity = tf.resolved_opacity(self._tree.value_range, self._diagonal())
-        return (
-            self._width, self._height, self._camera._core_args(), tf.table, tf.range, tf.scale,
-            opacity, self._step, self._shading, self._termination,
-        )
-
-    def _apply(self, **changes) -> None:
-        old = {k: getattr(self, "_" + k) for k in changes}
-        for k, v in changes.items():
-            setattr(self, "_" + k, v)
-        try:
-            self._core.set_settings(self._settings())
-        except Exception:
-            for k, v in old.items():
-                setattr(self, "_" + k, v)
-            raise
+    def _change(self, **changes) -> None:
+        self.settings = self._settings.replace(**changes)
 
     @property
     def tree(self) -> Tree:
@@ -197,54 +172,67 @@ class Renderer:
 
     @property
     def camera(self) -> Camera:
-        return self._camera
+        return self._settings.camera
 
     @camera.setter
     def camera(self, camera: Camera) -> None:
-        self._apply(camera=self._check_camera(camera))
+        if not isinstance(camera, Camera):
+            raise InputTypeError(f"camera must be a tspvol.Camera, got {type(camera).__name__}")
+        self._change(camera=camera)
 
     @property
     def transfer_function(self) -> TransferFunction:
-        return self._tf
+        return self._settings.transfer_function
 
     @transfer_function.setter
     def transfer_function(self, tf: TransferFunction) -> None:
-        self._apply(tf=self._check_tf(tf))
+        if not isinstance(tf, TransferFunction):
+            raise InputTypeError(f"transfer_function must be a tspvol.TransferFunction, got {type(tf).__name__}")
+        self._change(transfer_function=tf)
 
     @property
     def size(self) -> tuple[int, int]:
         """(width, height) in pixels."""
-        return self._width, self._height
+        return self._settings.width, self._settings.height
 
     @size.setter
     def size(self, wh: tuple[int, int]) -> None:
         w, h = wh
-        self._apply(width=_size(w, "width"), height=_size(h, "height"))
+        self._change(width=w, height=h)
 
     @property
     def width(self) -> int:
-        return self._width
+        return self._settings.width
 
     @property
     def height(self) -> int:
-        return self._height
+        return self._settings.height
 
     @property
     def step(self) -> float:
-        """Sample step along rays, in world units."""
-        return self._step
+        """Sample step along rays."""
+        return self._settings.step
 
     @step.setter
     def step(self, step: float) -> None:
-        self._apply(step=_tolerance(step, "step"))
+        self._change(step=step)
 
     @property
     def shading(self) -> bool:
-        return self._shading
+        return self._settings.shading
 
     @shading.setter
     def shading(self, on: bool) -> None:
-        self._apply(shading=bool(on))
+        self._change(shading=on)
+
+    @property
+    def background(self) -> tuple[float, float, float]:
+        """The colour frames are shown and saved over (the image itself has straight alpha)."""
+        return self._settings.background
+
+    @background.setter
+    def background(self, colour) -> None:
+        self._change(background=colour)
 
     @property
     def prefetch(self) -> bool:

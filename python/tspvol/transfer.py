@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import numbers
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Any, Sequence
 
 import numpy as np
 
+from . import _core
 from .errors import InputTypeError, ParameterError
 
 __all__ = ["TransferFunction", "colormap_table", "colormap_names"]
@@ -43,31 +45,15 @@ def colormap_table(colormap: Any, entries: int = 256) -> np.ndarray:
     return np.ascontiguousarray(table, dtype=np.float32)
 
 
-def _points(opacity: Any) -> list[tuple[float, float]]:
+def _points(opacity: Any) -> tuple[tuple[float, float], ...]:
+    """The control points as (value, alpha) floats; their values are the core's to check."""
     try:
-        pts = [(float(v), float(a)) for v, a in opacity]
-    except (TypeError, ValueError):
+        pairs = [tuple(p) for p in opacity]
+    except TypeError:
         raise InputTypeError(f"opacity must be a list of (value, alpha) pairs, got {opacity!r}") from None
-    return pts
-
-
-def _check_points(points: list[tuple[float, float]]) -> list[tuple[float, float]]:
-    """The checks the core makes, made when the transfer function is written down."""
-    import math
-
-    if not points:
-        raise ParameterError("transfer function: opacity needs at least one (value, alpha) point")
-    for i, (v, a) in enumerate(points):
-        if not math.isfinite(v) or not 0.0 <= a <= 1.0:
-            raise ParameterError(
-                f"transfer function: opacity point {i} = ({v}, {a}): the value must be finite and alpha in [0, 1]"
-            )
-        if i and v < points[i - 1][0]:
-            raise ParameterError(
-                "transfer function: opacity points must be in ascending order of value: "
-                f"point {i} ({v}) comes after {points[i - 1][0]}"
-            )
-    return points
+    if any(len(p) != 2 or any(isinstance(x, bool) or not isinstance(x, numbers.Real) for x in p) for p in pairs):
+        raise InputTypeError(f"opacity must be a list of (value, alpha) pairs of numbers, got {opacity!r}")
+    return tuple((float(v), float(a)) for v, a in pairs)
 
 
 @dataclass(frozen=True)
@@ -90,19 +76,18 @@ class TransferFunction:
     def __post_init__(self) -> None:
         object.__setattr__(self, "_table", colormap_table(self.colormap))
         if self.opacity is not None:
-            object.__setattr__(self, "opacity", tuple(_check_points(_points(self.opacity))))
+            object.__setattr__(self, "opacity", _points(self.opacity))
         if self.range is not None:
-            try:
-                lo, hi = (float(v) for v in self.range)
-            except (TypeError, ValueError):
-                raise InputTypeError(f"range must be (low, high), got {self.range!r}") from None
-            if not lo < hi:
-                raise ParameterError(f"transfer function range must have low < high, got ({lo}, {hi})")
-            object.__setattr__(self, "range", (lo, hi))
-        if self.scale not in ("linear", "log"):
-            raise ParameterError(f"unknown scale {self.scale!r}; choose 'linear' or 'log'")
-        if self.scale == "log" and self.range is not None and self.range[0] <= 0:
-            raise ParameterError("transfer function: a log scale needs a range with low > 0")
+            r = self.range
+            if isinstance(r, (str, bytes)) or not hasattr(r, "__iter__"):
+                raise InputTypeError(f"range must be (low, high), got {r!r}")
+            r = tuple(r)
+            if len(r) != 2 or any(isinstance(x, bool) or not isinstance(x, numbers.Real) for x in r):
+                raise InputTypeError(f"range must be (low, high), got {self.range!r}")
+            object.__setattr__(self, "range", (float(r[0]), float(r[1])))
+        if not isinstance(self.scale, str):
+            raise InputTypeError(f"scale must be 'linear' or 'log', got {self.scale!r}")
+        _core.check_transfer_function(self)
 
     @classmethod
     def ramp(cls, low: float, high: float, alpha: float, colormap: Any = "viridis", **kwargs) -> "TransferFunction":
@@ -112,14 +97,16 @@ class TransferFunction:
                 raise InputTypeError(f"{name} must be a number, got {v!r}")
         return cls(colormap, [(low, 0.0), (high, alpha)], range=kwargs.pop("range", (low, high)), **kwargs)
 
-    def resolved_opacity(self, value_range: tuple[float, float], diagonal: float) -> list[tuple[float, float]]:
-        """The control points, with the documented default when ``opacity`` is None."""
+    def resolve(self, tree) -> "TransferFunction":
+        """This transfer function with the data-dependent defaults chosen for ``tree`` (itself
+        when nothing is left out)."""
         if self.opacity is not None:
-            return list(self.opacity)
-        lo, hi = self.range if self.range is not None else value_range
+            return self
+        lo, hi = self.range if self.range is not None else tree.value_range
         if hi <= lo:
             hi = lo + 1.0
-        return [(lo, 0.0), (hi, min(1.0, 4.0 / max(diagonal, 1e-9)))]
+        opacity = ((lo, 0.0), (hi, min(1.0, 4.0 / max(tree.diagonal, 1e-9))))
+        return dataclasses.replace(self, opacity=opacity)
 
     @property
     def table(self) -> np.ndarray:

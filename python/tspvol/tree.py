@@ -153,6 +153,19 @@ class Tree:
         return tuple(self._core.origin)
 
     @property
+    def bounds(self) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+        """The grid's box in world units, ``((x0, y0, z0), (x1, y1, z1))``: from the first to
+        the last voxel centre."""
+        lo, hi = self._core.bounds
+        return tuple(lo), tuple(hi)  # type: ignore[return-value]
+
+    @property
+    def diagonal(self) -> float:
+        """Length of the grid box's diagonal in world units (at least one voxel step, so that a
+        flat grid can still be framed)."""
+        return self._core.diagonal
+
+    @property
     def value_range(self) -> tuple[float, float]:
         """Minimum and maximum over the whole series."""
         return tuple(self._core.value_range)
@@ -187,7 +200,7 @@ class Tree:
         return dict(
             self._core.select(
                 _step(t), _tolerance(spatial_tol, "spatial_tol"), _tolerance(temporal_tol, "temporal_tol"),
-                None if camera is None else camera._core_args(),
+                camera,
             )
         )
 

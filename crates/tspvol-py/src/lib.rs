@@ -124,6 +124,18 @@ impl CoreTree {
         (self.tree.value_range[0], self.tree.value_range[1])
     }
 
+    /// The grid's box in world units: first and last voxel centres.
+    #[getter]
+    fn bounds(&self) -> ([f64; 3], [f64; 3]) {
+        self.tree.grid.world_box()
+    }
+
+    /// Length of the box's diagonal in world units (at least one voxel step).
+    #[getter]
+    fn diagonal(&self) -> f64 {
+        self.tree.grid.diagonal()
+    }
+
     /// Bytes of the tree's own tables (not the voxels).
     #[getter]
     fn nbytes(&self) -> usize {
@@ -170,13 +182,13 @@ impl CoreTree {
         t: i64,
         spatial_tol: f64,
         temporal_tol: f64,
-        camera: Option<CameraArgs>,
+        camera: Option<CameraArg>,
     ) -> PyResult<Bound<'py, PyDict>> {
         let tree = &self.tree;
         let step = tspvol_core::tsp::traverse::check_step(tree, t).map_err(to_py)?;
         let order = match camera {
             None => ViewOrder::Ids,
-            Some(c) => tspvol_core::render::View::new(&c.camera()?, &tree.grid, 1, 1).map_err(to_py)?.order(),
+            Some(c) => tspvol_core::render::View::new(&c.camera(), &tree.grid, 1, 1).map_err(to_py)?.order(),
         };
         let items = tree.select(step, spatial_tol, temporal_tol, order).map_err(to_py)?;
         let d = PyDict::new(py);
@@ -269,75 +281,154 @@ impl CoreStoreWriter {
     }
 }
 
-/// Camera as Python passes it: (position, look_at, up, fov, height).
+/// A `tspvol.Camera` as the core sees it, read from the object's attributes.
 #[derive(FromPyObject)]
-struct CameraArgs([f64; 3], [f64; 3], [f64; 3], Option<f64>, Option<f64>);
+struct CameraArg {
+    #[pyo3(attribute)]
+    position: [f64; 3],
+    #[pyo3(attribute)]
+    look_at: [f64; 3],
+    #[pyo3(attribute)]
+    up: [f64; 3],
+    #[pyo3(attribute)]
+    fov: Option<f64>,
+    #[pyo3(attribute)]
+    height: Option<f64>,
+}
 
-impl CameraArgs {
-    fn camera(&self) -> PyResult<Camera> {
-        let projection = match self.3 {
+impl CameraArg {
+    fn camera(&self) -> Camera {
+        let projection = match self.fov {
             Some(fov) => Projection::Perspective { fov },
-            None => Projection::Orthographic { height: self.4 },
+            None => Projection::Orthographic { height: self.height },
         };
-        Ok(Camera { position: self.0, look_at: self.1, up: self.2, projection })
+        Camera { position: self.position, look_at: self.look_at, up: self.up, projection }
     }
 }
 
-fn scale(name: &str) -> PyResult<Scale> {
-    match name {
-        "linear" => Ok(Scale::Linear),
-        "log" => Ok(Scale::Log),
-        other => Err(to_py(tspvol_core::Error::parameter(
-            "transfer function",
-            format!("unknown scale {other:?}; choose \"linear\" or \"log\""),
-        ))),
+/// A `tspvol.TransferFunction` as the core sees it. `opacity` is None only when the Python
+/// side has not chosen the data-dependent default yet (checks skip it then).
+#[derive(FromPyObject)]
+struct TransferArg<'py> {
+    #[pyo3(attribute)]
+    table: PyReadonlyArray2<'py, f32>,
+    #[pyo3(attribute)]
+    range: Option<(f64, f64)>,
+    #[pyo3(attribute)]
+    scale: String,
+    #[pyo3(attribute)]
+    opacity: Option<Vec<(f64, f64)>>,
+}
+
+impl TransferArg<'_> {
+    fn transfer(&self) -> tspvol_core::Result<TransferFunction> {
+        let table = self.table.as_array();
+        if table.ncols() != 3 {
+            return Err(tspvol_core::Error::parameter("transfer function", "the colour table must be (n, 3)"));
+        }
+        let scale = match self.scale.as_str() {
+            "linear" => Scale::Linear,
+            "log" => Scale::Log,
+            other => {
+                return Err(tspvol_core::Error::parameter(
+                    "transfer function",
+                    format!("unknown scale '{other}'; choose 'linear' or 'log'"),
+                ))
+            }
+        };
+        Ok(TransferFunction {
+            colors: table.rows().into_iter().map(|r| [r[0], r[1], r[2]]).collect(),
+            range: self.range.map(|(a, b)| [a, b]),
+            scale,
+            // One point that passes the checks, when the default is not chosen yet (rendering
+            // refuses that case in `SettingsArg::settings`).
+            opacity: self.opacity.as_ref().map_or(vec![[0.0, 0.0]], |o| o.iter().map(|&(v, a)| [v, a]).collect()),
+        })
     }
+}
+
+/// An image side in pixels: any Python int, refused by the core's check when out of range.
+fn pixels(obj: &Bound<'_, PyAny>) -> PyResult<usize> {
+    Ok(obj.extract::<i64>().map_or(usize::MAX, |v| usize::try_from(v).unwrap_or(0)))
+}
+
+/// A `tspvol.RenderSettings`, read by field name: every setting that changes pixels.
+#[derive(FromPyObject)]
+struct SettingsArg<'py> {
+    #[pyo3(attribute, from_py_with = pixels)]
+    width: usize,
+    #[pyo3(attribute, from_py_with = pixels)]
+    height: usize,
+    #[pyo3(attribute)]
+    camera: Option<CameraArg>,
+    #[pyo3(attribute)]
+    transfer_function: Option<TransferArg<'py>>,
+    #[pyo3(attribute)]
+    step: f64,
+    #[pyo3(attribute)]
+    shading: bool,
+    #[pyo3(attribute)]
+    termination: f64,
+}
+
+impl SettingsArg<'_> {
+    /// The core's settings; `camera` and `transfer_function` must have been chosen.
+    fn settings(&self) -> tspvol_core::Result<RenderSettings> {
+        let (Some(camera), Some(transfer @ TransferArg { opacity: Some(_), .. })) =
+            (&self.camera, &self.transfer_function)
+        else {
+            return Err(tspvol_core::Error::parameter(
+                "render settings",
+                "camera and transfer function must be chosen before rendering",
+            ));
+        };
+        Ok(RenderSettings {
+            width: self.width,
+            height: self.height,
+            camera: camera.camera(),
+            transfer: transfer.transfer()?,
+            step: self.step,
+            shading: self.shading.then(Shading::default),
+            termination: self.termination,
+        })
+    }
+}
+
+/// Checks a settings value as far as it goes without a tree (the camera and transfer function
+/// when given).
+#[pyfunction]
+fn check_settings(settings: SettingsArg<'_>) -> PyResult<()> {
+    let check = || -> tspvol_core::Result<()> {
+        use tspvol_core::render::settings::{check_step, check_termination};
+        tspvol_core::render::camera::check_image_size(settings.width, settings.height)?;
+        check_step(settings.step)?;
+        check_termination(settings.termination)?;
+        if let Some(camera) = &settings.camera {
+            camera.camera().validate()?;
+        }
+        match &settings.transfer_function {
+            Some(t) => t.transfer()?.validate(),
+            None => Ok(()),
+        }
+    };
+    check().map_err(to_py)
+}
+
+/// Checks a camera as far as it goes without a grid.
+#[pyfunction]
+fn check_camera(camera: CameraArg) -> PyResult<()> {
+    camera.camera().validate().map_err(to_py)
+}
+
+/// Checks a transfer function whose opacity may still be the data-dependent default.
+#[pyfunction]
+fn check_transfer_function(transfer: TransferArg<'_>) -> PyResult<()> {
+    transfer.transfer().and_then(|t| t.validate()).map_err(to_py)
 }
 
 #[pyclass(module = "tspvol._core")]
 struct CoreRenderer {
     renderer: Renderer,
-}
-
-/// Every pixel-changing setting as Python passes it, one tuple: (width, height, camera,
-/// colour table, colour range, scale, opacity points, step, shading, termination).
-#[derive(FromPyObject)]
-struct SettingsArgs<'py>(
-    usize,
-    usize,
-    CameraArgs,
-    PyReadonlyArray2<'py, f32>,
-    Option<(f64, f64)>,
-    String,
-    Vec<(f64, f64)>,
-    f64,
-    bool,
-    f64,
-);
-
-impl SettingsArgs<'_> {
-    fn settings(self) -> PyResult<RenderSettings> {
-        let SettingsArgs(width, height, camera, colors, range, scale_name, opacity, step, shading, termination) = self;
-        let table = colors.as_array();
-        if table.ncols() != 3 {
-            return Err(to_py(tspvol_core::Error::parameter("transfer function", "the colour table must be (n, 3)")));
-        }
-        let colors = table.rows().into_iter().map(|r| [r[0], r[1], r[2]]).collect();
-        Ok(RenderSettings {
-            width,
-            height,
-            camera: camera.camera()?,
-            transfer: TransferFunction {
-                colors,
-                range: range.map(|(a, b)| [a, b]),
-                scale: scale(&scale_name)?,
-                opacity: opacity.into_iter().map(|(v, a)| [v, a]).collect(),
-            },
-            step,
-            shading: shading.then(Shading::default),
-            termination,
-        })
-    }
 }
 
 fn frame_to_py<'py>(py: Python<'py>, frame: Frame) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyDict>)> {
@@ -376,21 +467,21 @@ impl CoreRenderer {
     #[pyo3(signature = (tree, settings, memory_budget, threads=None, prefetch=false))]
     fn new(
         tree: &CoreTree,
-        settings: SettingsArgs<'_>,
+        settings: SettingsArg<'_>,
         memory_budget: usize,
         threads: Option<usize>,
         prefetch: bool,
     ) -> PyResult<CoreRenderer> {
+        let settings = settings.settings().map_err(to_py)?;
         let mut renderer =
-            Renderer::new(tree.tree.clone(), tree.source.clone(), settings.settings()?, memory_budget, threads)
-                .map_err(to_py)?;
+            Renderer::new(tree.tree.clone(), tree.source.clone(), settings, memory_budget, threads).map_err(to_py)?;
         renderer.set_prefetch(prefetch);
         Ok(CoreRenderer { renderer })
     }
 
     /// Replaces every pixel-changing setting at once; images made under other settings are dropped.
-    fn set_settings(&mut self, settings: SettingsArgs<'_>) -> PyResult<()> {
-        self.renderer.set_settings(settings.settings()?).map_err(to_py)
+    fn set_settings(&mut self, settings: SettingsArg<'_>) -> PyResult<()> {
+        self.renderer.set_settings(settings.settings().map_err(to_py)?).map_err(to_py)
     }
 
     fn render<'py>(
@@ -444,6 +535,9 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<CoreTree>()?;
     m.add_class::<CoreRenderer>()?;
     m.add_class::<CoreStoreWriter>()?;
+    m.add_function(wrap_pyfunction!(check_settings, m)?)?;
+    m.add_function(wrap_pyfunction!(check_camera, m)?)?;
+    m.add_function(wrap_pyfunction!(check_transfer_function, m)?)?;
     m.add("DEFAULT_MEMORY_BUDGET", tspvol_core::render::renderer::DEFAULT_MEMORY_BUDGET)?;
     m.add("DEFAULT_TERMINATION", tspvol_core::render::renderer::DEFAULT_TERMINATION)?;
     Ok(())

@@ -141,7 +141,7 @@ class Viewer:
         self.title = title or "tspvol"
         self.times = times
         spacing = min(tree.spacing)
-        diagonal = math.sqrt(sum(((n - 1) * s) ** 2 for n, s in zip(tree.shape[:0:-1], tree.spacing)))
+        diagonal = tree.diagonal
         self.limits = Limits(steps=tree.steps, max_side=max_side, min_step=0.05 * spacing,
                              max_step=max(spacing, diagonal / 2), default_step=0.5 * spacing)
         self.histogram = histogram(tree, data)
@@ -159,8 +159,7 @@ class Viewer:
     def info(self) -> dict[str, Any]:
         tree = self.tree
         default = View(step=self.limits.default_step)
-        tf = default.transfer_function()
-        diagonal = math.sqrt(sum(((n - 1) * s) ** 2 for n, s in zip(tree.shape[:0:-1], tree.spacing)))
+        tf = default.transfer_function().resolve(tree)
         return _json_safe({
             "title": self.title,
             "shape": list(tree.shape),
@@ -174,7 +173,7 @@ class Viewer:
             "colormaps": list(RECOMMENDED_COLORMAPS),
             "all_colormaps": colormap_names(),
             "defaults": {**default.query(), "op": ",".join(f"{v:.6g}:{a:.6g}" for v, a in
-                                                          tf.resolved_opacity(tree.value_range, diagonal))},
+                                                          tf.opacity)},
             "limits": {"max_side": self.limits.max_side, "min_side": self.limits.min_side,
                        "min_step": self.limits.min_step, "max_step": self.limits.max_step, "max_ahead": MAX_AHEAD},
             "memory_budget": self.sessions.budget,

@@ -72,42 +72,22 @@ class _Slot:
         self.lock = threading.Lock()
 
     def settle(self, view: View) -> dict[str, Any] | None:
-        """Gives the renderer ``view``'s settings (the caller holds the lock); returns what
-        changed and how many cached images that dropped, or None when nothing changed."""
+        """Gives the renderer ``view``'s settings (the caller holds the lock), all at once;
+        returns what changed and how many cached images that dropped, or None when nothing
+        changed."""
         if self.renderer is None:
-            self.renderer = Renderer(self.tree, view.width, view.height, view.camera(self.tree),
-                                     view.transfer_function(), step=view.step, shading=view.shading,
-                                     memory_budget=self.budget, threads=self.threads)
+            self.renderer = Renderer(self.tree, view.render_settings(self.tree), memory_budget=self.budget,
+                                     threads=self.threads)
             self.view = view
             return None
         changed = view.changed(self.view)
         if not changed:
             return None
-        old = self.view
         before = self.renderer.cache_usage["entries"]
-        try:
-            self._apply(old, view)
-        except Exception:
-            # A setting the core refused after others were applied: put the old ones back, so
-            # that the renderer holds exactly ``self.view``.
-            self._apply(view, old, every=True)
-            raise
+        self.renderer.settings = view.render_settings(self.tree)  # checked whole, then applied whole
         self.view = view
         # Bricks stay when settings change, so the entries that went are the images.
         return {"changed": changed, "images": max(0, before - self.renderer.cache_usage["entries"])}
-
-    def _apply(self, old: View, new: View, every: bool = False) -> None:
-        r = self.renderer
-        if every or new.camera_key() != old.camera_key():
-            r.camera = new.camera(self.tree)
-        if every or new.transfer_key() != old.transfer_key():
-            r.transfer_function = new.transfer_function()
-        if every or (new.width, new.height) != (old.width, old.height):
-            r.size = (new.width, new.height)
-        if every or new.step != old.step:
-            r.step = new.step
-        if every or new.shading != old.shading:
-            r.shading = new.shading
 
 
 class Session:

@@ -34,8 +34,10 @@ import re
 from dataclasses import dataclass
 from typing import Any, Mapping
 
+from .._defaults import DEFAULT_AZIMUTH, DEFAULT_COLORMAP, DEFAULT_ELEVATION, DEFAULT_STEP, DEFAULT_ZOOM
 from ..camera import Camera
 from ..errors import ParameterError, StepOutOfRangeError
+from ..settings import RenderSettings
 from ..transfer import TransferFunction
 
 __all__ = ["View", "FrameRequest", "parse_view", "parse_frame_request", "VIEW_KEYS", "REQUEST_KEYS", "Limits"]
@@ -60,7 +62,7 @@ class Limits:
     min_side: int = 8
     min_step: float = 0.05
     max_step: float = 64.0
-    default_step: float = 0.5
+    default_step: float = DEFAULT_STEP
 
 
 @dataclass(frozen=True)
@@ -68,17 +70,17 @@ class View:
     t: int = 0
     spatial_tol: float = 0.0
     temporal_tol: float = DEFAULT_TEMPORAL_TOL
-    azimuth: float = 30.0
-    elevation: float = 20.0
-    zoom: float = 1.0
+    azimuth: float = DEFAULT_AZIMUTH
+    elevation: float = DEFAULT_ELEVATION
+    zoom: float = DEFAULT_ZOOM
     fov: float | None = None
-    colormap: str = "viridis"
+    colormap: str = DEFAULT_COLORMAP
     opacity: tuple[tuple[float, float], ...] | None = None
     range: tuple[float, float] | None = None
     scale: str = "linear"
     width: int = DEFAULT_SIZE
     height: int = DEFAULT_SIZE
-    step: float = 0.5
+    step: float = DEFAULT_STEP
     shading: bool = False
     background: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
@@ -115,6 +117,11 @@ class View:
 
     def transfer_function(self) -> TransferFunction:
         return TransferFunction(self.colormap, self.opacity, range=self.range, scale=self.scale)
+
+    def render_settings(self, tree) -> RenderSettings:
+        """The renderer's settings for this view of ``tree``."""
+        return RenderSettings(self.width, self.height, self.camera(tree), self.transfer_function(), step=self.step,
+                              shading=self.shading, background=self.background)
 
     def query(self) -> dict[str, str]:
         """The view as query parameters (the inverse of :func:`parse_view`)."""
@@ -241,14 +248,14 @@ def parse_view(params: Mapping[str, str], limits: Limits) -> View:
             raise StepOutOfRangeError(f"t: step {t} is out of range: the series has steps 0 to {steps - 1}")
     ts = _number(params, "ts", 0.0, "the spatial tolerance", low=0.0, allow_inf=True)
     tt = _number(params, "tt", DEFAULT_TEMPORAL_TOL, "the temporal tolerance", low=0.0, allow_inf=True)
-    az = _number(params, "az", 30.0, "the azimuth (degrees)", low=-1e6, high=1e6)
-    el = _number(params, "el", 20.0, "the elevation (degrees)", low=-90.0, high=90.0)
-    zoom = _number(params, "zoom", 1.0, "the zoom factor", low=0.01, high=1000.0)
+    az = _number(params, "az", DEFAULT_AZIMUTH, "the azimuth (degrees)", low=-1e6, high=1e6)
+    el = _number(params, "el", DEFAULT_ELEVATION, "the elevation (degrees)", low=-90.0, high=90.0)
+    zoom = _number(params, "zoom", DEFAULT_ZOOM, "the zoom factor", low=0.01, high=1000.0)
     fov_text = params.get("fov")
     fov = None
     if fov_text is not None and fov_text.strip() not in ("", "none", "ortho"):
         fov = _number(params, "fov", 0.0, "the field of view (degrees)", low=0.0, low_open=True, high=179.0)
-    colormap = (params.get("cmap") or "viridis").strip()
+    colormap = (params.get("cmap") or DEFAULT_COLORMAP).strip()
     opacity = _opacity(params.get("op"))
     range_text = params.get("range")
     value_range = None

@@ -51,7 +51,7 @@ impl Camera {
 
 fn check_fov(fov: f64) -> Result<()> {
     if !(fov.is_finite() && fov > 0.0 && fov < 180.0) {
-        return Err(Error::parameter("camera fov", format!("must be in (0, 180) degrees, got {fov}")));
+        return Err(Error::Camera(format!("fov must be in (0, 180) degrees, got {fov}")));
     }
     Ok(())
 }
@@ -116,18 +116,38 @@ pub fn check_image_size(width: usize, height: usize) -> Result<()> {
     Ok(())
 }
 
+impl Camera {
+    /// Checks what can be checked without a grid: finite vectors, a viewing direction, an up
+    /// vector not along it, the field of view and the orthographic view height.
+    pub fn validate(&self) -> Result<()> {
+        self.axes().map(|_| ())
+    }
+
+    /// The unit forward, right and up vectors of the image plane, after `validate`'s checks.
+    fn axes(&self) -> Result<([f64; 3], [f64; 3], [f64; 3])> {
+        let finite = |v: [f64; 3]| v.iter().all(|c| c.is_finite());
+        if !(finite(self.position) && finite(self.look_at) && finite(self.up)) {
+            return Err(Error::Camera("position, look_at and up must be finite".into()));
+        }
+        let to_target: [f64; 3] = std::array::from_fn(|a| self.look_at[a] - self.position[a]);
+        let forward = normalize(to_target).ok_or_else(|| Error::Camera("position and look_at coincide".into()))?;
+        let right = normalize(cross(forward, self.up))
+            .ok_or_else(|| Error::Camera("up is zero or parallel to the viewing direction".into()))?;
+        match self.projection {
+            Projection::Orthographic { height: Some(h) } if !(h.is_finite() && h > 0.0) => {
+                return Err(Error::Camera(format!("orthographic view height must be finite and > 0, got {h}")));
+            }
+            Projection::Perspective { fov } => check_fov(fov)?,
+            _ => {}
+        }
+        Ok((forward, right, cross(right, forward)))
+    }
+}
+
 impl View {
     pub fn new(camera: &Camera, grid: &Grid, width: usize, height: usize) -> Result<View> {
         check_image_size(width, height)?;
-        let finite = |v: [f64; 3]| v.iter().all(|c| c.is_finite());
-        if !(finite(camera.position) && finite(camera.look_at) && finite(camera.up)) {
-            return Err(Error::Camera("position, look_at and up must be finite".into()));
-        }
-        let to_target: [f64; 3] = std::array::from_fn(|a| camera.look_at[a] - camera.position[a]);
-        let forward = normalize(to_target).ok_or_else(|| Error::Camera("position and look_at coincide".into()))?;
-        let right = normalize(cross(forward, camera.up))
-            .ok_or_else(|| Error::Camera("up is zero or parallel to the viewing direction".into()))?;
-        let up = cross(right, forward);
+        let (forward, right, up) = camera.axes()?;
         let aspect = width as f64 / height as f64;
         let (half, perspective) = match camera.projection {
             Projection::Orthographic { height: h } => {
@@ -138,7 +158,6 @@ impl View {
                 ([0.5 * h * aspect, 0.5 * h], false)
             }
             Projection::Perspective { fov } => {
-                check_fov(fov)?;
                 let t = (0.5 * fov.to_radians()).tan();
                 ([t * aspect, t], true)
             }

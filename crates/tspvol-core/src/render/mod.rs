@@ -6,6 +6,7 @@ pub mod composite;
 pub mod raycast;
 pub mod reference;
 pub mod renderer;
+pub mod settings;
 #[cfg(target_arch = "x86_64")]
 mod simd;
 pub mod transfer;

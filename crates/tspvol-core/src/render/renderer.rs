@@ -223,12 +223,7 @@ impl Drop for Prefetcher {
 }
 
 fn prepare(tree: &Tree, s: &RenderSettings) -> Result<Prepared> {
-    if !(s.step.is_finite() && s.step > 0.0) {
-        return Err(Error::parameter("renderer step", format!("must be finite and > 0, got {}", s.step)));
-    }
-    if !(s.termination > 0.0 && s.termination <= 1.0) {
-        return Err(Error::parameter("renderer termination", format!("must be in (0, 1], got {}", s.termination)));
-    }
+    s.validate()?;
     let view = View::new(&s.camera, &tree.grid, s.width, s.height)?;
     let classifier = s.transfer.classifier(tree.value_range, s.step)?;
     Ok(Prepared {

@@ -1,0 +1,130 @@
+"""Render settings: everything that decides a frame's pixels, as one frozen, picklable value.
+
+A :class:`RenderSettings` is written down once (its types checked here, its values by the core,
+which gives the errors) and handed whole to a :class:`tspvol.Renderer`: ``Renderer(tree,
+settings)`` or ``renderer.settings = settings`` apply every change at once. The command line,
+the viewer, the demo and the benchmarks all describe their frames with it, and the defaults
+they share are the constants below.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import numbers
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from . import _core
+from ._defaults import (
+    DEFAULT_AZIMUTH,
+    DEFAULT_BACKGROUND,
+    DEFAULT_ELEVATION,
+    DEFAULT_HEIGHT,
+    DEFAULT_STEP,
+    DEFAULT_TERMINATION,
+    DEFAULT_WIDTH,
+    DEFAULT_ZOOM,
+)
+from .camera import Camera
+from .errors import InputTypeError, ParameterError
+from .transfer import TransferFunction
+
+__all__ = [
+    "RenderSettings",
+    "DEFAULT_WIDTH",
+    "DEFAULT_HEIGHT",
+    "DEFAULT_AZIMUTH",
+    "DEFAULT_ELEVATION",
+    "DEFAULT_ZOOM",
+    "DEFAULT_STEP",
+    "DEFAULT_TERMINATION",
+    "DEFAULT_BACKGROUND",
+    "MODES",
+]
+
+#: Rendering modes: front-to-back compositing, or maximum intensity projection.
+MODES = ("composite",)
+
+
+def _integer(value: Any, what: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise InputTypeError(f"{what} must be an integer, got {value!r}")
+    return int(value)
+
+
+def _real(value: Any, what: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise InputTypeError(f"{what} must be a number, got {value!r}")
+    return float(value)
+
+
+def _colour(value: Any, what: str) -> tuple[float, float, float]:
+    if isinstance(value, (str, bytes)) or not hasattr(value, "__iter__"):
+        raise InputTypeError(f"{what} must be an RGB triple, got {value!r}")
+    c = tuple(value)
+    if len(c) != 3 or any(isinstance(v, bool) or not isinstance(v, numbers.Real) for v in c):
+        raise InputTypeError(f"{what} must be three numbers (r, g, b), got {value!r}")
+    if not all(0.0 <= float(v) <= 1.0 for v in c):
+        raise ParameterError(f"{what} must be three values in [0, 1], got {value!r}")
+    return tuple(float(v) for v in c)  # type: ignore[return-value]
+
+
+@dataclass(frozen=True)
+class RenderSettings:
+    """Every setting of a frame: image size in pixels, camera (None: ``Camera.orbit`` of the
+    tree with the default azimuth and elevation), transfer function (None: the default chosen
+    from the data), sample ``step``, gradient ``shading``, the ``background`` the frame is shown
+    over, the accumulated opacity at which a ray stops (``termination``) and the ``mode``.
+
+    Frozen and picklable; :meth:`replace` gives a copy with some fields changed.
+    """
+
+    width: int = DEFAULT_WIDTH
+    height: int = DEFAULT_HEIGHT
+    camera: Camera | None = None
+    transfer_function: TransferFunction | None = None
+    step: float = DEFAULT_STEP
+    shading: bool = False
+    background: tuple[float, float, float] = DEFAULT_BACKGROUND
+    termination: float = DEFAULT_TERMINATION
+    mode: str = "composite"
+
+    def __post_init__(self) -> None:
+        set_ = object.__setattr__
+        set_(self, "width", _integer(self.width, "width"))
+        set_(self, "height", _integer(self.height, "height"))
+        if self.camera is not None and not isinstance(self.camera, Camera):
+            raise InputTypeError(f"camera must be a tspvol.Camera or None, got {type(self.camera).__name__}")
+        if self.transfer_function is not None and not isinstance(self.transfer_function, TransferFunction):
+            raise InputTypeError(
+                f"transfer_function must be a tspvol.TransferFunction or None, got {type(self.transfer_function).__name__}")
+        set_(self, "step", _real(self.step, "step"))
+        if isinstance(self.shading, np.bool_):
+            set_(self, "shading", bool(self.shading))
+        if not isinstance(self.shading, bool):
+            raise InputTypeError(f"shading must be True or False, got {self.shading!r}")
+        set_(self, "background", _colour(self.background, "background"))
+        set_(self, "termination", _real(self.termination, "termination"))
+        if not isinstance(self.mode, str):
+            raise InputTypeError(f"mode must be a string, got {self.mode!r}")
+        if self.mode not in MODES:
+            raise ParameterError(f"mode: unknown mode {self.mode!r}; choose {' or '.join(map(repr, MODES))}")
+        _core.check_settings(self)
+
+    def replace(self, **changes: Any) -> "RenderSettings":
+        """A copy with ``changes`` applied (and checked)."""
+        unknown = set(changes) - {f.name for f in dataclasses.fields(self)}
+        if unknown:
+            raise InputTypeError(f"RenderSettings has no setting {', '.join(sorted(unknown))}")
+        return dataclasses.replace(self, **changes)
+
+    def resolve(self, tree) -> "RenderSettings":
+        """These settings with the camera and transfer function chosen for ``tree`` where they
+        are left out."""
+        camera = self.camera if self.camera is not None else Camera.orbit(tree)
+        tf = (self.transfer_function if self.transfer_function is not None else TransferFunction()).resolve(tree)
+        if camera is self.camera and tf is self.transfer_function:
+            return self
+        return dataclasses.replace(self, camera=camera, transfer_function=tf)

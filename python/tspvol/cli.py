@@ -1,15 +1,29 @@
-"""The ``tspvol`` command line: ``demo``, ``render``, ``info``, ``animate`` and ``serve``.
+"""The ``tspvol`` command line: ``demo``, ``build``, ``info``, ``render``, ``animate`` and ``serve``.
 
 Every error a user can cause (a bad option, an unknown data set, a step out of range, a bad
-transfer function) ends as one line on stderr, ``error: ...``, and exit code 2.
+transfer function) is a ``tspvol.errors`` error and ends as one line on stderr, ``error: ...``,
+and exit code 2. Any other exception is a bug in tspvol and shows as one, with its traceback.
+
+The options the commands share are written once, in groups (:class:`InputOptions`,
+:class:`ViewOptions`, :class:`ToleranceOptions`, :class:`RendererOptions`); a command names
+the groups it takes as parameters and receives one value per group.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import functools
+import inspect
 import math
+import os
+import re
 import sys
 import time
+import traceback
+import typing
+import warnings
 from contextlib import nullcontext
+from dataclasses import dataclass, field
 from enum import Enum
 from pathlib import Path
 from typing import Any, Optional
@@ -23,12 +37,22 @@ except ImportError:  # pragma: no cover
     from click import exceptions as _click_errors
 
 from . import __version__
-from .errors import StepOutOfRangeError, TspvolError
+from ._defaults import (
+    DEFAULT_AZIMUTH,
+    DEFAULT_COLORMAP,
+    DEFAULT_ELEVATION,
+    DEFAULT_HEIGHT,
+    DEFAULT_STEP,
+    DEFAULT_WIDTH,
+    DEFAULT_ZOOM,
+)
+from .errors import ParameterError, StepOutOfRangeError, TspvolError
 from .inputs import describe_inputs, load_input
 
 __all__ = ["app", "main", "parse_pairs", "parse_numbers"]
 
 EXIT_BAD_INPUT = 2
+EXIT_BUG = 1
 UsageError = _click_errors.UsageError
 # Raised for a bare `tspvol` by click >= 8.2; older click prints the help itself.
 _NO_ARGS_IS_HELP = tuple(filter(None, [getattr(_click_errors, "NoArgsIsHelpError", None)]))
@@ -39,10 +63,44 @@ def _one_line(text: str) -> str:
     return " ".join(str(text).split())
 
 
+#: How the API names a setting in its messages, and the option a command-line user wrote.
+_CLI_WORDS = [
+    (r"\brenderer step\b", "--step"),
+    (r"\bimage size: width\b", "--width"),
+    (r"\bimage size: height\b", "--height"),
+    (r"\bcamera zoom\b", "--zoom"),
+    (r"\bcamera: fov\b", "--fov"),
+    (r"\bcamera fov\b", "--fov"),
+    (r"\btransfer function: range\b", "--range"),
+    (r"\btransfer function: opacity\b", "--opacity"),
+    (r"\btransfer function: a log scale\b", "--scale log"),
+    (r"\bspatial_tol\b", "--spatial-tol"),
+    (r"\btemporal_tol\b", "--temporal-tol"),
+    (r"\bmemory_budget\b", "--memory-budget"),
+    (r"^brick\b", "--brick"),
+    (r"^metric\b", "--metric"),
+    (r"\bvar=", "--var "),
+    (r"\btime_dim=", "--time-dim "),
+    (r"\bshape=", "--shape "),
+    (r"\bdtype=", "--dtype "),
+]
+
+
+def _cli_words(message: str) -> str:
+    """An API error message in the words of the command line."""
+    for pattern, option in _CLI_WORDS:
+        message = re.sub(pattern, option, message)
+    return message
+
+
 def _fail(message: str) -> int:
     sys.stderr.write(f"error: {_one_line(message)}\n")
     sys.stderr.flush()
     return EXIT_BAD_INPUT
+
+
+def _warn_line(message, category, filename, lineno, file=None, line=None) -> None:
+    sys.stderr.write(f"warning: {_one_line(message)}\n")
 
 
 class _OneLineErrors(TyperGroup):
@@ -52,22 +110,35 @@ class _OneLineErrors(TyperGroup):
     parser before any command runs) get the same treatment as errors from tspvol itself."""
 
     def main(self, args=None, prog_name=None, complete_var=None, standalone_mode=True, **extra):
-        try:
-            code = super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
-        except _NO_ARGS_IS_HELP as exc:
-            sys.stdout.write(exc.format_message())
-            code = EXIT_BAD_INPUT
-        except UsageError as exc:
-            where = exc.ctx.command_path if exc.ctx is not None else "tspvol"
-            code = _fail(f"{exc.format_message()} (see '{where} --help')")
-        except (TspvolError, ValueError, TypeError) as exc:
-            code = _fail(str(exc))
-        except typer.Abort:
-            code = _fail("aborted")
+        with warnings.catch_warnings():
+            warnings.simplefilter("default")
+            warnings.showwarning = _warn_line
+            code = self._run(args, prog_name, complete_var, **extra)
         code = code if isinstance(code, int) else 0
         if standalone_mode:
             sys.exit(code)
         return code
+
+    def _run(self, args, prog_name, complete_var, **extra):
+        try:
+            return super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
+        except _NO_ARGS_IS_HELP as exc:
+            sys.stdout.write(exc.format_message())
+            return EXIT_BAD_INPUT
+        except UsageError as exc:
+            where = exc.ctx.command_path if exc.ctx is not None else "tspvol"
+            return _fail(f"{exc.format_message()} (see '{where} --help')")
+        except TspvolError as exc:
+            return _fail(_cli_words(str(exc)))
+        except OSError as exc:  # the system refused a file the user named (permissions, a full disk)
+            return _fail(f"{exc.strerror or exc}: {exc.filename}" if exc.filename else str(exc))
+        except (typer.Abort, KeyboardInterrupt):
+            return _fail("interrupted")
+        except Exception:  # noqa: BLE001 - anything else is a bug, and is shown as one
+            traceback.print_exc()
+            sys.stderr.write(f"tspvol {__version__}: this is a bug in tspvol, not a problem with the input; "
+                             "please report it with the command and the traceback above\n")
+            return EXIT_BUG
 
 
 app = typer.Typer(
@@ -130,32 +201,9 @@ def parse_pairs(text: str, option: str, example: str) -> list[tuple[float, float
     return pairs
 
 
-def _check_output(path: Path) -> None:
-    if path.suffix.lower() != ".png":
-        raise typer.BadParameter(f"the output is written as PNG; give a .png file name, got {str(path)!r}", param_hint="'-o'")
-    parent = path.parent if str(path.parent) else Path(".")
-    if not parent.is_dir():
-        raise typer.BadParameter(f"directory {str(parent)!r} does not exist", param_hint="'-o'")
-
-
-def _check_step(t: int, steps: int) -> None:
-    # Checked before the build, which the same error would otherwise wait for.
-    if not 0 <= t < steps:
-        raise StepOutOfRangeError(f"step {t} is out of range: the series has steps 0 to {steps - 1}")
-
-
 def _show_progress(option: Optional[bool]) -> bool:
     """--progress / --no-progress, or by default only when stderr is a terminal."""
     return sys.stderr.isatty() if option is None else option
-
-
-def _load(spec: str, progress: bool):
-    """The INPUT array, with a spinner while a data set is generated."""
-    from rich.console import Console
-
-    status = Console(stderr=True).status(f"loading {spec}") if progress else nullcontext()
-    with status:
-        return load_input(spec)
 
 
 class Scale(str, Enum):
@@ -170,83 +218,286 @@ class Metric(str, Enum):
 
 INPUT_HELP = (f"A data set, optionally sized: {describe_inputs()}; or input files: a .npy file holding a "
               "(T, nz, ny, nx) array, a directory or glob of per-step .npy or raw files, a NetCDF/HDF5/Zarr "
-              "file (PATH:VARIABLE), or a VTK .pvd series or .vti files.")
+              "file (PATH:VARIABLE), or a VTK .pvd series or .vti files; or a store written by 'tspvol build'.")
 PROGRESS_HELP = "Show progress bars on stderr (default: when stderr is a terminal)."
+PROGRESS_OPTION = typer.Option(None, "--progress/--no-progress", help=PROGRESS_HELP, show_default=False)
+
+
+# ----------------------------------------------------------------------------- option groups
+def _option(option, annotation) -> Any:
+    """A dataclass field that is also a command-line option (``annotation`` is its type for typer)."""
+    return field(default=option.default, metadata={"option": option, "annotation": annotation})
+
+
+class OptionGroup:
+    """A dataclass of options that several commands share (see :func:`_command`)."""
+
+    @classmethod
+    def parameters(cls) -> list[inspect.Parameter]:
+        return [inspect.Parameter(f.name, inspect.Parameter.KEYWORD_ONLY, default=f.metadata["option"],
+                                  annotation=f.metadata["annotation"]) for f in dataclasses.fields(cls)]
+
+    @classmethod
+    def take(cls, values: dict[str, Any]) -> "OptionGroup":
+        return cls(**{f.name: values.pop(f.name) for f in dataclasses.fields(cls)})
+
+
+def _command(func):
+    """Gives the command every option of each :class:`OptionGroup` it takes as a parameter,
+    and calls it with one group value per such parameter."""
+    hints = typing.get_type_hints(func)
+    groups: dict[str, type[OptionGroup]] = {}
+    params: list[inspect.Parameter] = []
+    for p in inspect.signature(func).parameters.values():
+        kind = hints.get(p.name)
+        if isinstance(kind, type) and issubclass(kind, OptionGroup):
+            groups[p.name] = kind
+            params.extend(kind.parameters())
+        else:
+            params.append(p.replace(kind=inspect.Parameter.KEYWORD_ONLY, annotation=hints.get(p.name, p.annotation)))
+
+    @functools.wraps(func)
+    def run(**values):
+        taken = {name: kind.take(values) for name, kind in groups.items()}
+        return func(**values, **taken)
+
+    run.__signature__ = inspect.Signature(params)  # type: ignore[attr-defined]
+    run.__annotations__ = {p.name: p.annotation for p in params}
+    return run
+
+
+@dataclass
+class InputOptions(OptionGroup):
+    """How INPUT is read and its tree built (refused when INPUT is a store, which has both)."""
+
+    var: Optional[str] = _option(typer.Option(
+        None, "--var", help="Variable to read from a NetCDF/HDF5/Zarr/VTK input.", show_default=False), Optional[str])
+    time_dim: Optional[str] = _option(typer.Option(
+        None, "--time-dim", help="Name of the time dimension (default: the time-like or first one).",
+        show_default=False), Optional[str])
+    shape: Optional[str] = _option(typer.Option(
+        None, "--shape", metavar="NZ,NY,NX", help="Shape of each raw file's step.", show_default=False), Optional[str])
+    dtype: Optional[str] = _option(typer.Option(
+        None, "--dtype", help="Data type of raw files, such as float32 or '<i2'.", show_default=False), Optional[str])
+    spacing: Optional[str] = _option(typer.Option(
+        None, "--spacing", metavar="SX,SY,SZ",
+        help="Voxel spacing in world units, overriding what the input says (default: the input's, else 1,1,1).",
+        show_default=False), Optional[str])
+    origin: Optional[str] = _option(typer.Option(
+        None, "--origin", metavar="X,Y,Z", help="World position of voxel (0, 0, 0), overriding the input's.",
+        show_default=False), Optional[str])
+    brick: Optional[int] = _option(typer.Option(
+        None, help="Leaf brick size of the tree, a power of two from 8 to 128 (default: 32).", show_default=False),
+        Optional[int])
+    metric: Optional[Metric] = _option(typer.Option(
+        None, help="Error metric: range (fraction of the data range; the default) or cov (the paper's).",
+        show_default=False), Optional[Metric])
+
+    def reader_options(self) -> dict[str, Any]:
+        shape = None if self.shape is None else tuple(int(v) for v in parse_numbers(self.shape, 3, "'--shape'", "64,64,128"))
+        options = {"var": self.var, "time_dim": self.time_dim, "dtype": self.dtype, "shape": shape}
+        return {k: v for k, v in options.items() if v is not None}
+
+    def build_options(self) -> dict[str, Any]:
+        spacing = None if self.spacing is None else parse_numbers(self.spacing, 3, "'--spacing'", "0.5,0.5,1")
+        origin = None if self.origin is None else parse_numbers(self.origin, 3, "'--origin'", "0,0,-10")
+        options = {"brick": self.brick, "metric": None if self.metric is None else self.metric.value,
+                   "spacing": spacing, "origin": origin}
+        return {k: v for k, v in options.items() if v is not None}
+
+    def given(self) -> list[str]:
+        """The options given, as the user wrote them."""
+        return ["--" + f.name.replace("_", "-") for f in dataclasses.fields(self) if getattr(self, f.name) is not None]
+
+
+@dataclass
+class ViewOptions(OptionGroup):
+    """The frame: image size, camera, transfer function, sampling and shading."""
+
+    width: int = _option(typer.Option(DEFAULT_WIDTH, min=1, help="Image width in pixels."), int)
+    height: int = _option(typer.Option(DEFAULT_HEIGHT, min=1, help="Image height in pixels."), int)
+    azimuth: float = _option(typer.Option(
+        DEFAULT_AZIMUTH, help="Camera azimuth in degrees (0 = looking from the +z side)."), float)
+    elevation: float = _option(typer.Option(DEFAULT_ELEVATION, help="Camera elevation in degrees."), float)
+    zoom: float = _option(typer.Option(DEFAULT_ZOOM, help="Zoom factor (1 frames the whole volume)."), float)
+    fov: Optional[float] = _option(typer.Option(
+        None, help="Vertical field of view in degrees; omit for orthographic."), Optional[float])
+    colormap: str = _option(typer.Option(DEFAULT_COLORMAP, help="Matplotlib colour map name."), str)
+    opacity: Optional[str] = _option(typer.Option(
+        None, metavar="V:A,V:A,...",
+        help="Opacity control points value:alpha (alpha per unit world length), ascending in value. "
+             "Default: a ramp from 0 at the low end of the range to 4 / diagonal at the high end."), Optional[str])
+    value_range: Optional[str] = _option(typer.Option(
+        None, "--range", metavar="LO,HI", help="Colour range (default: the data range)."), Optional[str])
+    scale: Scale = _option(typer.Option(Scale.linear, help="Colour scale."), Scale)
+    step: float = _option(typer.Option(DEFAULT_STEP, help="Sample step along rays, in world units."), float)
+    shading: bool = _option(typer.Option(
+        False, "--shading/--no-shading", help="Gradient Blinn-Phong shading with a head light."), bool)
+    background: str = _option(typer.Option(
+        "0,0,0", metavar="R,G,B", help="Background colour, components in [0, 1]."), str)
+
+    def settings(self):
+        """The settings these options describe, checked now (before any slow work); the camera
+        is chosen later, for the tree (:meth:`camera`)."""
+        import tspvol
+
+        points = parse_pairs(self.opacity, "'--opacity'", "1:0,3.8:0.03") if self.opacity is not None else None
+        lo_hi = parse_numbers(self.value_range, 2, "'--range'", "1,3.8") if self.value_range is not None else None
+        background = parse_numbers(self.background, 3, "'--background'", "1,1,1")
+        tf = tspvol.TransferFunction(self.colormap, points, range=lo_hi, scale=self.scale.value)
+        return tspvol.RenderSettings(self.width, self.height, None, tf, step=self.step, shading=self.shading,
+                                     background=background)
+
+    def camera(self, tree):
+        import tspvol
+
+        return tspvol.Camera.orbit(tree, azimuth=self.azimuth, elevation=self.elevation, zoom=self.zoom, fov=self.fov)
+
+
+@dataclass
+class ToleranceOptions(OptionGroup):
+    spatial_tol: float = _option(typer.Option(
+        0.0, "--spatial-tol", "--ts", min=0.0, help="Spatial error tolerance (0 = exact)."), float)
+    temporal_tol: float = _option(typer.Option(
+        0.0, "--temporal-tol", "--tt", min=0.0, help="Temporal error tolerance (0 = exact)."), float)
+
+
+@dataclass
+class RendererOptions(OptionGroup):
+    reference: bool = _option(typer.Option(
+        False, "--reference", help="Use the reference renderer (plain ray march, no tree)."), bool)
+    memory_budget: Optional[str] = _option(typer.Option(
+        None, help="Renderer cache budget, e.g. 512MB (default: the package default)."), Optional[str])
+    threads: Optional[int] = _option(typer.Option(None, min=1, help="Render threads (default: all cores)."),
+                                     Optional[int])
+
+    def renderer(self, tree, settings):
+        import tspvol
+
+        return tspvol.Renderer(tree, settings, memory_budget=self.memory_budget, threads=self.threads)
+
+
+# ----------------------------------------------------------------------------- trees from INPUT
+def _is_store(spec: str) -> bool:
+    """Whether ``spec`` is a directory that a tspvol build wrote (a plain Zarr group is input)."""
+    import json
+
+    try:
+        with open(os.path.join(spec, "zarr.json")) as f:
+            return "tspvol" in json.load(f).get("attributes", {})
+    except (OSError, ValueError, AttributeError):
+        return False
+
+
+def _load(spec: str, inputs: InputOptions, progress: bool):
+    """The INPUT array or reader, with a spinner while a data set is generated."""
+    from rich.console import Console
+
+    status = Console(stderr=True).status(f"loading {spec}") if progress else nullcontext()
+    with status:
+        return load_input(spec, **inputs.reader_options())
+
+
+def _check_step(t: int, steps: int) -> None:
+    # Checked before the build, which the same error would otherwise wait for.
+    if not 0 <= t < steps:
+        raise StepOutOfRangeError(f"step {t} is out of range: the series has steps 0 to {steps - 1}")
+
+
+def _tree_of(spec: str, inputs: InputOptions, show: bool, check_step: Optional[int] = None):
+    """The tree INPUT names, with the array it was built from (None for a store) and the
+    physical time of each step when the input has them. A directory is opened as a store when
+    it is one, else read as input files."""
+    import numpy as np
+
+    import tspvol
+
+    if _is_store(spec):
+        given = inputs.given()
+        if given:
+            raise ParameterError(f"{spec!r} is a tspvol store, which holds its tree: {', '.join(given)} "
+                                 f"{'applies' if len(given) == 1 else 'apply'} only when building from input files "
+                                 "(rebuild with 'tspvol build' to change them)")
+        tree = tspvol.open(spec)
+        if check_step is not None:
+            _check_step(check_step, tree.steps)
+        return tree, None, _times(tree, tree.steps)
+    data = _load(spec, inputs, show)
+    if check_step is not None:
+        _check_step(check_step, data.shape[0])
+    tree = tspvol.build(data, progress=show, **inputs.build_options())
+    times = _times(tree, tree.steps) or _times(data, tree.steps)
+    return tree, (data if isinstance(data, np.ndarray) else None), times
+
+
+def _times(source, steps: int):
+    """Physical times of the steps, when the input or store records them."""
+    times = getattr(source, "times", None)
+    if times is None:
+        return None
+    try:
+        values = [float(x) for x in times]
+    except (TypeError, ValueError):
+        return None
+    return values if len(values) == steps else None
+
+
+# ----------------------------------------------------------------------------- build
+@app.command("build", short_help="Build a tree from INPUT and write it to a store.")
+@_command
+def build_store(
+    input: str = typer.Argument(..., metavar="INPUT", help=INPUT_HELP, show_default=False),
+    out: Path = typer.Option(..., "--out", "-o", help="The store to write (a directory; replaced if it is a store).",
+                             show_default=False),
+    inputs: InputOptions = None,
+    progress: Optional[bool] = PROGRESS_OPTION,
+) -> None:
+    """Build the TSP tree of INPUT, reading it one step at a time, and write the tree and its
+    bricks to a store that `tspvol render/serve/animate` and `tspvol.open` read. The store
+    appears only when complete; a refused or interrupted build leaves nothing behind."""
+    import tspvol
+
+    show = _show_progress(progress)
+    data = _load(input, inputs, show)
+    clock = time.perf_counter()
+    tree = tspvol.build(data, str(out), progress=show, **inputs.build_options())
+    seconds = time.perf_counter() - clock
+    mb = tree.data_nbytes / 1e6
+    print(f"wrote {out}: {tree.shape[0]} steps of {tree.shape[3]} x {tree.shape[2]} x {tree.shape[1]}, "
+          f"{tree.summary()['leaves']} bricks a step, {mb:.1f} MB of float32 in {seconds:.1f} s ({mb / max(seconds, 1e-9):.0f} MB/s)")
 
 
 # ----------------------------------------------------------------------------- render
+def _check_png(path: Path) -> None:
+    if path.suffix.lower() != ".png":
+        raise typer.BadParameter(f"the output is written as PNG; give a .png file name, got {str(path)!r}", param_hint="'-o'")
+    parent = path.parent if str(path.parent) else Path(".")
+    if not parent.is_dir():
+        raise typer.BadParameter(f"directory {str(parent)!r} does not exist", param_hint="'-o'")
 
-# Options that `render` and `animate` share, written once.
-SPATIAL_TOL_OPTION = typer.Option(0.0, "--spatial-tol", "--ts", min=0.0, help="Spatial error tolerance (0 = exact).")
-TEMPORAL_TOL_OPTION = typer.Option(0.0, "--temporal-tol", "--tt", min=0.0, help="Temporal error tolerance (0 = exact).")
-WIDTH_OPTION = typer.Option(512, min=1, help="Image width in pixels.")
-HEIGHT_OPTION = typer.Option(512, min=1, help="Image height in pixels.")
-AZIMUTH_OPTION = typer.Option(30.0, help="Camera azimuth in degrees (0 = looking from the +z side).")
-ELEVATION_OPTION = typer.Option(20.0, help="Camera elevation in degrees.")
-ZOOM_OPTION = typer.Option(1.0, help="Zoom factor (1 frames the whole volume).")
-FOV_OPTION = typer.Option(None, help="Vertical field of view in degrees; omit for orthographic.")
-COLORMAP_OPTION = typer.Option("viridis", help="Matplotlib colour map name.")
-OPACITY_OPTION = typer.Option(
-        None, metavar="V:A,V:A,...",
-        help="Opacity control points value:alpha (alpha per unit world length), ascending in value. "
-             "Default: a ramp from 0 at the low end of the range to 4 / diagonal at the high end.")
-VALUE_RANGE_OPTION = typer.Option(None, "--range", metavar="LO,HI", help="Colour range (default: the data range).")
-SCALE_OPTION = typer.Option(Scale.linear, help="Colour scale.")
-STEP_OPTION = typer.Option(0.5, help="Sample step along rays, in world units.")
-SHADING_OPTION = typer.Option(False, "--shading/--no-shading", help="Gradient Blinn-Phong shading with a head light.")
-BACKGROUND_OPTION = typer.Option("0,0,0", metavar="R,G,B", help="Background colour, components in [0, 1].")
-BRICK_OPTION = typer.Option(32, help="Leaf brick size of the tree (a power of two, 8 to 128).")
-METRIC_OPTION = typer.Option(Metric.range, help="Error metric: range (fraction of the data range) or cov (the paper's).")
-REFERENCE_OPTION = typer.Option(False, "--reference", help="Use the reference renderer (plain ray march, no tree).")
-MEMORY_BUDGET_OPTION = typer.Option(None, help="Renderer cache budget, e.g. 512MB (default: the package default).")
-THREADS_OPTION = typer.Option(None, min=1, help="Render threads (default: all cores).")
-PROGRESS_OPTION = typer.Option(None, "--progress/--no-progress", help=PROGRESS_HELP, show_default=False)
 
 @app.command(short_help="Render one frame to a PNG.")
+@_command
 def render(
     input: str = typer.Argument(..., metavar="INPUT", help=INPUT_HELP, show_default=False),
     out: Path = typer.Option(..., "-o", "--out", help="Output PNG file.", show_default=False),
     t: int = typer.Option(0, "--t", "-t", help="Time step to render."),
-    spatial_tol: float = SPATIAL_TOL_OPTION,
-    temporal_tol: float = TEMPORAL_TOL_OPTION,
-    width: int = WIDTH_OPTION,
-    height: int = HEIGHT_OPTION,
-    azimuth: float = AZIMUTH_OPTION,
-    elevation: float = ELEVATION_OPTION,
-    zoom: float = ZOOM_OPTION,
-    fov: Optional[float] = FOV_OPTION,
-    colormap: str = COLORMAP_OPTION,
-    opacity: Optional[str] = OPACITY_OPTION,
-    value_range: Optional[str] = VALUE_RANGE_OPTION,
-    scale: Scale = SCALE_OPTION,
-    step: float = STEP_OPTION,
-    shading: bool = SHADING_OPTION,
-    background: str = BACKGROUND_OPTION,
-    brick: int = BRICK_OPTION,
-    metric: Metric = METRIC_OPTION,
-    reference: bool = REFERENCE_OPTION,
-    memory_budget: Optional[str] = MEMORY_BUDGET_OPTION,
-    threads: Optional[int] = THREADS_OPTION,
+    tolerances: ToleranceOptions = None,
+    view: ViewOptions = None,
+    inputs: InputOptions = None,
+    renderer_options: RendererOptions = None,
     progress: Optional[bool] = PROGRESS_OPTION,
 ) -> None:
     """Render one frame of INPUT to a PNG and print the frame's statistics."""
-    import tspvol
-
-    _check_output(out)
-    points = parse_pairs(opacity, "'--opacity'", "1:0,3.8:0.03") if opacity is not None else None
-    lo_hi = parse_numbers(value_range, 2, "'--range'", "1,3.8") if value_range is not None else None
-    bg = parse_numbers(background, 3, "'--background'", "1,1,1")
-    # The transfer function checks the colour map and range now, before the slow part.
-    tf = tspvol.TransferFunction(colormap, points, range=lo_hi, scale=scale.value)
+    _check_png(out)
+    settings = view.settings()  # checked before the slow part
     show = _show_progress(progress)
-
-    tree, _, _ = _tree_of(input, brick, metric.value, show, check_step=t)
-    camera = tspvol.Camera.orbit(tree, azimuth=azimuth, elevation=elevation, zoom=zoom, fov=fov)
-    renderer = tspvol.Renderer(tree, width, height, camera, tf, step=step, shading=shading, background=bg,
-                               memory_budget=memory_budget, threads=threads)
-    frame = renderer.render_reference(t) if reference else renderer.render(t, spatial_tol, temporal_tol)
+    tree, _, _ = _tree_of(input, inputs, show, check_step=t)
+    renderer = renderer_options.renderer(tree, settings.replace(camera=view.camera(tree)))
+    ts, tt = tolerances.spatial_tol, tolerances.temporal_tol
+    frame = renderer.render_reference(t) if renderer_options.reference else renderer.render(t, ts, tt)
     frame.save(out)
-    typer.echo(frame_summary(frame, reference, spatial_tol, temporal_tol, out))
+    typer.echo(frame_summary(frame, renderer_options.reference, ts, tt, out))
 
 
 def frame_summary(frame, reference: bool, spatial_tol: float, temporal_tol: float, out: Path) -> str:
@@ -268,49 +519,19 @@ def frame_summary(frame, reference: bool, spatial_tol: float, temporal_tol: floa
 DEFAULT_INFO_TOLERANCES = ["0:0", "0:0.01", "0.01:0", "0.05:0.05"]
 
 
-@app.command("build", short_help="Build a tree from INPUT and write it to a store.")
-def build_store(
-    input: str = typer.Argument(..., metavar="INPUT", help=INPUT_HELP, show_default=False),
-    out: Path = typer.Option(..., "--out", "-o", help="The store to write (a directory; replaced if it is a store).", show_default=False),
-    brick: int = typer.Option(32, help="Leaf brick size of the tree (a power of two, 8 to 128)."),
-    metric: Metric = typer.Option(Metric.range, help="Error metric: range (fraction of the data range) or cov (the paper's)."),
-    var: Optional[str] = typer.Option(None, "--var", help="Variable to read from a NetCDF/HDF5/Zarr/VTK input.", show_default=False),
-    time_dim: Optional[str] = typer.Option(None, "--time-dim", help="Name of the time dimension (default: the time-like or first one).", show_default=False),
-    shape: Optional[str] = typer.Option(None, "--shape", metavar="NZ,NY,NX", help="Shape of each raw file's step.", show_default=False),
-    dtype: Optional[str] = typer.Option(None, "--dtype", help="Data type of raw files, such as float32 or '<i2'.", show_default=False),
-    progress: Optional[bool] = typer.Option(None, "--progress/--no-progress", help=PROGRESS_HELP, show_default=False),
-) -> None:
-    """Build the TSP tree of INPUT, reading it one step at a time, and write the tree and its
-    bricks to a store that `tspvol render/serve/animate` and `tspvol.open` read. The store
-    appears only when complete; a refused or interrupted build leaves nothing behind."""
-    import tspvol
-
-    options = {"var": var, "time_dim": time_dim, "dtype": dtype,
-               "shape": None if shape is None else tuple(int(v) for v in parse_numbers(shape, 3, "'--shape'", "64,64,128"))}
-    show = _show_progress(progress)
-    data = load_input(input, **{k: v for k, v in options.items() if v is not None})
-    clock = time.perf_counter()
-    tree = tspvol.build(data, str(out), brick=brick, metric=metric.value, progress=show)
-    seconds = time.perf_counter() - clock
-    mb = tree.data_nbytes / 1e6
-    print(f"wrote {out}: {tree.shape[0]} steps of {tree.shape[3]} x {tree.shape[2]} x {tree.shape[1]}, "
-          f"{tree.summary()['leaves']} bricks a step, {mb:.1f} MB of float32 in {seconds:.1f} s ({mb / max(seconds, 1e-9):.0f} MB/s)")
-
-
-@app.command(short_help="Build the tree and print its summary.")
+@app.command(short_help="Print the tree's summary and selection counts.")
+@_command
 def info(
     input: str = typer.Argument(..., metavar="INPUT", help=INPUT_HELP, show_default=False),
-    brick: int = typer.Option(32, help="Leaf brick size of the tree (a power of two, 8 to 128)."),
-    metric: Metric = typer.Option(Metric.range, help="Error metric: range (fraction of the data range) or cov (the paper's)."),
     tol: Optional[list[str]] = typer.Option(
         None, metavar="TS:TT",
         help=f"A spatial:temporal tolerance pair to count the selection at; repeat for more "
              f"(default: {' '.join(DEFAULT_INFO_TOLERANCES)})."),
-    progress: Optional[bool] = typer.Option(None, "--progress/--no-progress", help=PROGRESS_HELP, show_default=False),
+    inputs: InputOptions = None,
+    progress: Optional[bool] = PROGRESS_OPTION,
 ) -> None:
-    """Build the TSP tree of INPUT and print its summary and, per step, how many items the
-    traversal selects at a few tolerances."""
-    import tspvol
+    """Print the summary of INPUT's TSP tree (building it unless INPUT is a store) and, per
+    step, how many items the traversal selects at a few tolerances."""
     from rich.console import Console
 
     tolerances = [p for text in (tol or DEFAULT_INFO_TOLERANCES) for p in parse_pairs(text, "'--tol'", "0:0.01")]
@@ -319,7 +540,7 @@ def info(
             raise typer.BadParameter(f"tolerances must be >= 0, got {ts:g}:{tt:g}", param_hint="'--tol'")
     show = _show_progress(progress)
     clock = time.perf_counter()
-    tree, _, _ = _tree_of(input, brick, metric.value, show)
+    tree, _, _ = _tree_of(input, inputs, show)
     build_s = time.perf_counter() - clock
 
     console = Console()
@@ -381,7 +602,7 @@ def demo(
     width: int = typer.Option(300, min=1, help="Image width in pixels (the paper's 300)."),
     height: int = typer.Option(300, min=1, help="Image height in pixels."),
     quick: bool = typer.Option(False, "--quick", help="A small shock wave (128 x 32 x 32, 8 steps) for a fast check."),
-    progress: Optional[bool] = typer.Option(None, "--progress/--no-progress", help=PROGRESS_HELP, show_default=False),
+    progress: Optional[bool] = PROGRESS_OPTION,
 ) -> None:
     """Repeat the paper's shock-wave experiments (Tables 2, 3, 6): build the tree, render the
     animation at temporal tolerance 0 and 0.01 and with the reference renderer, render one step
@@ -408,69 +629,23 @@ def _print_demo_summary(report: dict, out: Path) -> None:
     typer.echo(f"report: {out / 'report.md'} ({report['timings_s']['total_s']:.1f} s)")
 
 
-# ----------------------------------------------------------------------------- trees from INPUT
-def _tree_of(spec: str, brick: int, metric: str, show: bool, check_step: Optional[int] = None):
-    """The tree INPUT names, with the array it was built from (None for a store) and the
-    physical time of each step when the input has them. A directory is opened as a store when
-    it is one, else read as input files."""
-    import os
-
-    import numpy as np
-
-    import tspvol
-
-    if os.path.isdir(spec):
-        try:
-            tree = tspvol.open(spec)
-        except (TspvolError, ValueError, OSError) as store_error:
-            try:
-                data = _load(spec, show)
-            except (TspvolError, ValueError, OSError) as input_error:
-                raise TspvolError(f"{spec!r} is neither a tspvol store ({store_error}) "
-                                  f"nor input files ({input_error})") from None
-        else:
-            if check_step is not None:
-                _check_step(check_step, tree.steps)
-            return tree, None, _times(tree, tree.steps)
-    else:
-        data = _load(spec, show)
-    if check_step is not None:
-        _check_step(check_step, data.shape[0])
-    tree = tspvol.build(data, brick=brick, metric=metric, progress=show)
-    times = _times(tree, tree.steps) or _times(data, tree.steps)
-    return tree, (data if isinstance(data, np.ndarray) else None), times
-
-
-def _times(source, steps: int):
-    """Physical times of the steps, when the input or store records them."""
-    times = getattr(source, "times", None)
-    if times is None:
-        return None
-    try:
-        values = [float(x) for x in times]
-    except (TypeError, ValueError):
-        return None
-    return values if len(values) == steps else None
-
-
 # ----------------------------------------------------------------------------- serve
 @app.command(short_help="View INPUT in a web browser.")
+@_command
 def serve(
-    input: str = typer.Argument(..., metavar="STORE_OR_DATASET",
-                                help="A tspvol store (a directory) or any INPUT of 'tspvol render'.", show_default=False),
+    input: str = typer.Argument(..., metavar="INPUT", help=INPUT_HELP, show_default=False),
     port: int = typer.Option(8000, min=0, max=65535, help="TCP port (0: any free port)."),
     host: str = typer.Option("127.0.0.1", help="Address to listen on; 0.0.0.0 opens the viewer to the network."),
-    brick: int = typer.Option(32, help="Leaf brick size of the tree (a power of two, 8 to 128)."),
-    metric: Metric = typer.Option(Metric.range, help="Error metric: range (fraction of the data range) or cov (the paper's)."),
     memory_budget: str = typer.Option("256MB", help="Cache budget of each page's renderer (bricks and partial images)."),
     sessions: int = typer.Option(8, min=1, help="Pages (browser tabs) served at once; the least recently used is dropped beyond."),
     max_size: int = typer.Option(2048, min=8, max=16384, help="Largest image side a page may ask for, in pixels."),
     threads: Optional[int] = typer.Option(None, min=1, help="Render threads per frame (default: all cores)."),
-    progress: Optional[bool] = typer.Option(None, "--progress/--no-progress", help=PROGRESS_HELP, show_default=False),
+    inputs: InputOptions = None,
+    progress: Optional[bool] = PROGRESS_OPTION,
 ) -> None:
-    """Serve a viewer of STORE_OR_DATASET at http://HOST:PORT/: time slider and playback,
-    tolerance sliders, colour map and opacity editor, orbit and zoom, per-frame statistics.
-    Ctrl-C stops the server."""
+    """Serve a viewer of INPUT at http://HOST:PORT/: time slider and playback, tolerance
+    sliders, colour map and opacity editor, orbit and zoom, per-frame statistics. Ctrl-C stops
+    the server."""
     from . import _units
     from .server import bind, create_app, run
     from .server import address as server_address
@@ -479,7 +654,7 @@ def serve(
     sock = bind(host, port)  # before the build, so that a port in use fails at once
     try:
         show = _show_progress(progress)
-        tree, data, times = _tree_of(input, brick, metric.value, show)
+        tree, data, times = _tree_of(input, inputs, show)
         url = server_address(sock)
 
         def ready() -> None:
@@ -497,9 +672,9 @@ def serve(
 
 # ----------------------------------------------------------------------------- animate
 @app.command(short_help="Render steps to an MP4 or GIF.")
+@_command
 def animate(
-    input: str = typer.Argument(..., metavar="STORE_OR_DATASET",
-                                help="A tspvol store (a directory) or any INPUT of 'tspvol render'.", show_default=False),
+    input: str = typer.Argument(..., metavar="INPUT", help=INPUT_HELP, show_default=False),
     out: Path = typer.Option(..., "-o", "--out", help="Output movie, .mp4 or .gif.", show_default=False),
     steps: Optional[str] = typer.Option(None, metavar="START:STOP[:STRIDE]",
                                         help="Steps to render, STOP exclusive, e.g. 0:30 (default: every step)."),
@@ -509,53 +684,31 @@ def animate(
     colorbar: bool = typer.Option(True, "--colorbar/--no-colorbar", help="Burn in a colour bar."),
     label: bool = typer.Option(True, "--label/--no-label", help="Burn in the step (and physical time)."),
     stats: Optional[Path] = typer.Option(None, help="Per-frame statistics CSV (default: OUT with .stats.csv)."),
-    spatial_tol: float = SPATIAL_TOL_OPTION,
-    temporal_tol: float = TEMPORAL_TOL_OPTION,
-    width: int = WIDTH_OPTION,
-    height: int = HEIGHT_OPTION,
-    azimuth: float = AZIMUTH_OPTION,
-    elevation: float = ELEVATION_OPTION,
-    zoom: float = ZOOM_OPTION,
-    fov: Optional[float] = FOV_OPTION,
-    colormap: str = COLORMAP_OPTION,
-    opacity: Optional[str] = OPACITY_OPTION,
-    value_range: Optional[str] = VALUE_RANGE_OPTION,
-    scale: Scale = SCALE_OPTION,
-    step: float = STEP_OPTION,
-    shading: bool = SHADING_OPTION,
-    background: str = BACKGROUND_OPTION,
-    brick: int = BRICK_OPTION,
-    metric: Metric = METRIC_OPTION,
-    reference: bool = REFERENCE_OPTION,
-    memory_budget: Optional[str] = MEMORY_BUDGET_OPTION,
-    threads: Optional[int] = THREADS_OPTION,
+    tolerances: ToleranceOptions = None,
+    view: ViewOptions = None,
+    inputs: InputOptions = None,
+    renderer_options: RendererOptions = None,
     progress: Optional[bool] = PROGRESS_OPTION,
 ) -> None:
-    """Render steps of STORE_OR_DATASET to a movie (MP4 or GIF) of exactly WIDTH x HEIGHT, with
-    a per-frame statistics CSV beside it, and print a summary."""
-    import tspvol
-
+    """Render steps of INPUT to a movie (MP4 or GIF) of exactly WIDTH x HEIGHT, with a
+    per-frame statistics CSV beside it, and print a summary."""
     from . import animate as animation
 
     try:
         animation._check_movie_path(out)
     except TspvolError as exc:
         raise typer.BadParameter(str(exc), param_hint="'-o'") from None
-    points = parse_pairs(opacity, "'--opacity'", "1:0,3.8:0.03") if opacity is not None else None
-    lo_hi = parse_numbers(value_range, 2, "'--range'", "1,3.8") if value_range is not None else None
-    bg = parse_numbers(background, 3, "'--background'", "1,1,1")
-    tf = tspvol.TransferFunction(colormap, points, range=lo_hi, scale=scale.value)
+    settings = view.settings()  # checked before the slow part
     show = _show_progress(progress)
 
-    tree, data, times = _tree_of(input, brick, metric.value, show)
+    tree, data, times = _tree_of(input, inputs, show)
     del data
     chosen = animation.parse_steps(steps, tree.steps) if steps is not None else range(tree.steps)
-    camera = tspvol.Camera.orbit(tree, azimuth=azimuth, elevation=elevation, zoom=zoom, fov=fov)
-    renderer = tspvol.Renderer(tree, width, height, camera, tf, step=step, shading=shading, background=bg,
-                               memory_budget=memory_budget, threads=threads)
-    movie = animation.animate(renderer, out, chosen, spatial_tol=spatial_tol, temporal_tol=temporal_tol,
-                              orbit=orbit, fps=fps, colorbar=colorbar, label=label, times=times,
-                              stats=True if stats is None else stats, progress=show, reference=reference)
+    renderer = renderer_options.renderer(tree, settings.replace(camera=view.camera(tree)))
+    movie = animation.animate(renderer, out, chosen, spatial_tol=tolerances.spatial_tol,
+                              temporal_tol=tolerances.temporal_tol, orbit=orbit, fps=fps, colorbar=colorbar,
+                              label=label, times=times, stats=True if stats is None else stats, progress=show,
+                              reference=renderer_options.reference)
     rows = movie.rows
     reused = sum(r["images_reused"] for r in rows)
     made = sum(r["images_rendered"] for r in rows)

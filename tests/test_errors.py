@@ -478,10 +478,20 @@ def test_bad_colour_range(tree, renderer, baseline):
 
 
 def test_log_scale_over_non_positive_data_needs_a_range(data):
+    # No value above 0: the default range cannot be chosen on a log scale.
+    negative = build(-data, brick=8)
+    with pytest.raises(E.ParameterError) as ei:
+        tspvol.Renderer(negative, 8, 8, transfer_function=tspvol.TransferFunction(scale="log"))
+    check(ei, E.ParameterError, ValueError, "log")
+    # Opacity given and no range: the colour map spans the data's range, which a log scale
+    # cannot when it reaches 0 or below.
     signed = build(data - data.mean(), brick=8)
     with pytest.raises(E.ParameterError) as ei:
-        tspvol.Renderer(signed, 8, 8, transfer_function=tspvol.TransferFunction(scale="log"))
+        tspvol.Renderer(signed, 8, 8, transfer_function=tspvol.TransferFunction(opacity=[(0.0, 0.1)], scale="log"))
     check(ei, E.ParameterError, ValueError, "log")
+    # Left out, the range is chosen among the values above 0.
+    chosen = tspvol.Renderer(signed, 8, 8, transfer_function=tspvol.TransferFunction(scale="log")).transfer_function
+    assert chosen.range[0] > 0 and chosen.range[1] <= float(np.max(data - data.mean())) + 1e-6
     # with an explicit positive range it renders
     tf = tspvol.TransferFunction(scale="log", range=(0.1, 1.0), opacity=[(0.0, 0.1)])
     f = tspvol.Renderer(signed, 8, 8, transfer_function=tf).render(0)

@@ -110,8 +110,10 @@ def grid_tree(name):
 
 
 def default_tf(tree, colormap="viridis"):
+    # Opacity per world unit (not per voxel length): on the anisotropic grid a ray then stays
+    # below the termination threshold, so that both renderers take the same samples.
     lo, hi = tree.value_range
-    return tspvol.TransferFunction(colormap, opacity_ramp(lo, hi, 0.03, 0.3))
+    return tspvol.TransferFunction(colormap, opacity_ramp(lo, hi, 0.03, 0.3), unit=1.0)
 
 
 # --------------------------------------------------------------------------- tol 0 == reference
@@ -408,7 +410,9 @@ def axis_view(c_val, tf, axis=2, sign=1, spacing=(1.0, 1.0, 1.0), origin=(0.0, 0
     up2 = np.cross(right, forward)
     sx, sy = ortho_pixel_offsets(W, H, view_h)
     origins = pos[None, None, :] + sx[None, :, None] * right + sy[:, None, None] * up2  # (H, W, 3)
-    k, positions = count_samples_1d(pos[axis], dt, forward[axis], lo[axis], hi[axis], kmax=1000)
+    # The step is in voxel lengths l (the smallest spacing): samples are dt * l world units apart.
+    voxel_length = min(spacing)
+    k, positions = count_samples_1d(pos[axis], dt * voxel_length, forward[axis], lo[axis], hi[axis], kmax=1000)
     margin = np.min(np.abs(np.concatenate([positions - lo[axis], positions - hi[axis]])))
     assert margin > 1e-3, "pick a camera distance that keeps samples off the box faces"
     assert k > 10
@@ -443,9 +447,10 @@ def check_closed_form(r, inside, outside, want_alpha, want_rgb, tol=TOL):
 
 @pytest.mark.parametrize("axis,sign,spacing,origin", AXIS_CASES)
 def test_constant_field_alpha_in_closed_form(axis, sign, spacing, origin):
-    """Constant value c, opacity alpha per unit length, orthographic camera looking straight
-    down an axis: alpha = 1 - (1 - (1 - (1 - alpha)^dt))^k with k the number of samples
-    k * dt inside the box, colour = colour map at c; for MEAN, DATA and the reference."""
+    """Constant value c, opacity alpha per voxel length l (the transfer function's default
+    unit), step dt voxel lengths, orthographic camera looking straight down an axis: alpha =
+    1 - (1 - (1 - (1 - alpha)^(dt l / l)))^k with k the number of samples k * dt * l inside the
+    box, colour = colour map at c; for MEAN, DATA and the reference."""
     c_val, alpha, dt = 100.0, 0.06, 0.37
     tf = tspvol.TransferFunction(opacity=[(0.0, alpha), (255.0, alpha)], **CONST_TF)
     r, k, inside, outside = axis_view(c_val, tf, axis, sign, spacing, origin, dt)

@@ -212,7 +212,9 @@ def test_a_refused_view_leaves_the_session_as_it_was():
     with running(create_app(tree)) as url, httpx.Client(base_url=url) as c:
         good = f"sid=s&t=1&{SIZE}&fmt=png&ahead=0"
         before = iio.imread(c.get(f"/api/frame?{good}").content)
-        r = c.get(f"/api/frame?{good}&az=100&scale=log")
+        # Opacity points given and no range: the colour map spans the data's range, which a
+        # log scale cannot over values <= 0.
+        r = c.get(f"/api/frame?{good}&az=100&scale=log&op=0:0.1")
         assert r.status_code == 400
         assert "a log scale over data with values <= 0 needs an explicit range" in r.json()["error"]
         r = c.get(f"/api/frame?{good}")

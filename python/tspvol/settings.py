@@ -45,7 +45,7 @@ __all__ = [
 ]
 
 #: Rendering modes: front-to-back compositing, or maximum intensity projection.
-MODES = ("composite",)
+MODES = ("composite", "mip")
 
 
 def _integer(value: Any, what: str) -> int:
@@ -75,8 +75,12 @@ def _colour(value: Any, what: str) -> tuple[float, float, float]:
 class RenderSettings:
     """Every setting of a frame: image size in pixels, camera (None: ``Camera.orbit`` of the
     tree with the default azimuth and elevation), transfer function (None: the default chosen
-    from the data), sample ``step``, gradient ``shading``, the ``background`` the frame is shown
-    over, the accumulated opacity at which a ray stops (``termination``) and the ``mode``.
+    from the data), sample ``step`` in voxel lengths (the smallest voxel spacing; 0.5 takes two
+    samples per voxel whatever the units of the data), gradient ``shading``, the ``background``
+    the frame is shown over, the accumulated opacity at which a ray stops (``termination``) and
+    the ``mode``: ``"composite"`` (front-to-back compositing) or ``"mip"`` (maximum intensity
+    projection: the largest value along each ray, coloured by the colour map, opaque where the
+    opacity function is above zero there).
 
     Frozen and picklable; :meth:`replace` gives a copy with some fields changed.
     """
@@ -108,9 +112,7 @@ class RenderSettings:
         set_(self, "background", _colour(self.background, "background"))
         set_(self, "termination", _real(self.termination, "termination"))
         if not isinstance(self.mode, str):
-            raise InputTypeError(f"mode must be a string, got {self.mode!r}")
-        if self.mode not in MODES:
-            raise ParameterError(f"mode: unknown mode {self.mode!r}; choose {' or '.join(map(repr, MODES))}")
+            raise InputTypeError(f"mode must be 'composite' or 'mip', got {self.mode!r}")
         _core.check_settings(self)
 
     def replace(self, **changes: Any) -> "RenderSettings":

@@ -45,6 +45,30 @@ def colormap_table(colormap: Any, entries: int = 256) -> np.ndarray:
     return np.ascontiguousarray(table, dtype=np.float32)
 
 
+def default_range(tree, positive: bool = False) -> tuple[float, float]:
+    """The values the default opacity ramps over: DEFAULT_RAMP's quantiles of ``tree``'s
+    values (of its values above 0 when ``positive``, for a log scale). The histogram is counted
+    once per tree."""
+    from .histogram import quantiles, value_histogram
+
+    hist = getattr(tree, "_default_histogram", None)
+    if hist is None:
+        hist = value_histogram(tree)
+        tree._default_histogram = hist
+    vmax = float(hist["edges"][-1])
+    if positive:
+        edges = np.asarray(hist["edges"])
+        counts = np.where(edges[:-1] > 0, hist["counts"], 0)
+        if vmax <= 0 or counts.sum() == 0:
+            raise ParameterError("transfer function: a log scale needs values > 0 and the data has none; "
+                                 "give a range with low > 0")
+        hist = {"edges": hist["edges"], "counts": counts}
+    lo, hi = quantiles(hist, DEFAULT_RAMP)
+    if not hi > lo:
+        hi = vmax if vmax > lo else lo + 1.0
+    return lo, hi
+
+
 def _points(opacity: Any) -> tuple[tuple[float, float], ...]:
     """The control points as (value, alpha) floats; their values are the core's to check."""
     try:
@@ -56,21 +80,34 @@ def _points(opacity: Any) -> tuple[tuple[float, float], ...]:
     return tuple((float(v), float(a)) for v, a in pairs)
 
 
+#: The default transfer function (``opacity=None``): an opacity ramp from the DEFAULT_RAMP[0]
+#: quantile of the data's values (alpha 0) to the DEFAULT_RAMP[1] quantile (alpha
+#: DEFAULT_RAMP_OPACITY voxel lengths across the grid's diagonal, per voxel length), constant
+#: above, with the colour map over the same values.
+DEFAULT_RAMP = (0.25, 0.995)
+DEFAULT_RAMP_OPACITY = 32.0
+
+
 @dataclass(frozen=True)
 class TransferFunction:
-    """Colour from ``colormap`` over ``range`` (None = the data's range; clamped), mapped
-    linearly or on a ``"log"`` scale; opacity from (value, alpha per unit world length) control
-    points in ascending order of value, linear between them and clamped beyond the ends.
+    """Colour from ``colormap`` over ``range`` (clamped), mapped linearly or on a ``"log"``
+    scale; opacity from (value, alpha) control points in ascending order of value, linear
+    between them and clamped beyond the ends, alpha being the opacity of a slab ``unit`` world
+    units thick (None: one voxel length, the smallest voxel spacing).
 
-    With ``opacity=None`` the opacity ramps linearly from 0 at the low end of the colour range
-    to ``4 / d`` at the high end, where d is the volume's diagonal in world units, so that a
-    ray through the whole volume at the highest value is about 98% opaque.
+    Left out, the opacity and the range are chosen from the data's histogram so that a first
+    frame shows structure: opacity 0 at the 25th percentile of the (finite) values rising
+    linearly to the 99.5th percentile and constant above, the top alpha being 32 over the
+    number of voxel lengths along the grid's diagonal (a ray through values at or above the
+    99.5th percentile is 1 - e^-32 opaque across the grid), and the colour map over that
+    interval. With opacity points given and no range, the colour map spans the data's range.
     """
 
     colormap: Any = "viridis"
     opacity: Sequence[tuple[float, float]] | None = None
     range: tuple[float, float] | None = None
     scale: str = "linear"
+    unit: float | None = None
     _table: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -87,6 +124,10 @@ class TransferFunction:
             object.__setattr__(self, "range", (float(r[0]), float(r[1])))
         if not isinstance(self.scale, str):
             raise InputTypeError(f"scale must be 'linear' or 'log', got {self.scale!r}")
+        if self.unit is not None:
+            if isinstance(self.unit, bool) or not isinstance(self.unit, numbers.Real):
+                raise InputTypeError(f"unit must be a length in world units or None, got {self.unit!r}")
+            object.__setattr__(self, "unit", float(self.unit))
         _core.check_transfer_function(self)
 
     @classmethod
@@ -98,15 +139,14 @@ class TransferFunction:
         return cls(colormap, [(low, 0.0), (high, alpha)], range=kwargs.pop("range", (low, high)), **kwargs)
 
     def resolve(self, tree) -> "TransferFunction":
-        """This transfer function with the data-dependent defaults chosen for ``tree`` (itself
-        when nothing is left out)."""
+        """This transfer function with what was left out chosen for ``tree`` (itself when
+        nothing was)."""
         if self.opacity is not None:
             return self
-        lo, hi = self.range if self.range is not None else tree.value_range
-        if hi <= lo:
-            hi = lo + 1.0
-        opacity = ((lo, 0.0), (hi, min(1.0, 4.0 / max(tree.diagonal, 1e-9))))
-        return dataclasses.replace(self, opacity=opacity)
+        lo, hi = self.range if self.range is not None else default_range(tree, positive=self.scale == "log")
+        voxels_across = tree.diagonal / min(tree.spacing)
+        alpha = min(1.0, DEFAULT_RAMP_OPACITY / max(voxels_across, 1.0))
+        return dataclasses.replace(self, opacity=((lo, 0.0), (hi, alpha)), range=(lo, hi))
 
     @property
     def table(self) -> np.ndarray:

@@ -22,6 +22,7 @@ fn main() {
         range: Some([lo as f64, hi as f64]),
         scale: Scale::Linear,
         opacity: vec![[(lo + 0.02 * (hi - lo)) as f64, 0.0], [hi as f64, 3.0 / 441.0]],
+        unit: None,
     };
     let classifier = tf.classifier([lo, hi], 0.5).unwrap();
     let march =

@@ -40,10 +40,12 @@ fn main() {
             range: Some([lo, hi]),
             scale: Scale::Linear,
             opacity: vec![[lo + 0.02 * (hi - lo), 0.0], [hi, 3.0 / diagonal]],
+            unit: None,
         },
         step: 0.5,
         shading: shading.then(Shading::default),
         termination: 0.999999,
+        mode: tspvol_core::render::Mode::Composite,
     };
     let bricks = Arc::new(tspvol_core::brick::StepBricks(series.clone()));
     let mut renderer = Renderer::new(tree.clone(), bricks, settings.clone(), 1 << 30, None).unwrap();

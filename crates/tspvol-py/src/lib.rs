@@ -11,7 +11,7 @@ use pyo3::types::PyDict;
 
 use tspvol_core::brick::store::{self, StoreWriter};
 use tspvol_core::brick::{BrickSource, StepBricks};
-use tspvol_core::render::{Camera, Frame, Projection, RenderSettings, Renderer, Scale, Shading, TransferFunction};
+use tspvol_core::render::{Camera, Frame, Mode, Projection, RenderSettings, Renderer, Scale, Shading, TransferFunction};
 use tspvol_core::tsp::build::{build, BuildOptions};
 use tspvol_core::tsp::{Metric, Tree, ViewOrder};
 use tspvol_core::volume::{Grid, MemorySeries};
@@ -318,6 +318,8 @@ struct TransferArg<'py> {
     scale: String,
     #[pyo3(attribute)]
     opacity: Option<Vec<(f64, f64)>>,
+    #[pyo3(attribute)]
+    unit: Option<f64>,
 }
 
 impl TransferArg<'_> {
@@ -343,6 +345,7 @@ impl TransferArg<'_> {
             // One point that passes the checks, when the default is not chosen yet (rendering
             // refuses that case in `SettingsArg::settings`).
             opacity: self.opacity.as_ref().map_or(vec![[0.0, 0.0]], |o| o.iter().map(|&(v, a)| [v, a]).collect()),
+            unit: self.unit,
         })
     }
 }
@@ -369,6 +372,8 @@ struct SettingsArg<'py> {
     shading: bool,
     #[pyo3(attribute)]
     termination: f64,
+    #[pyo3(attribute)]
+    mode: String,
 }
 
 impl SettingsArg<'_> {
@@ -390,6 +395,7 @@ impl SettingsArg<'_> {
             step: self.step,
             shading: self.shading.then(Shading::default),
             termination: self.termination,
+            mode: Mode::parse(&self.mode)?,
         })
     }
 }
@@ -403,6 +409,7 @@ fn check_settings(settings: SettingsArg<'_>) -> PyResult<()> {
         tspvol_core::render::camera::check_image_size(settings.width, settings.height)?;
         check_step(settings.step)?;
         check_termination(settings.termination)?;
+        Mode::parse(&settings.mode)?;
         if let Some(camera) = &settings.camera {
             camera.camera().validate()?;
         }
@@ -540,5 +547,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(check_transfer_function, m)?)?;
     m.add("DEFAULT_MEMORY_BUDGET", tspvol_core::render::renderer::DEFAULT_MEMORY_BUDGET)?;
     m.add("DEFAULT_TERMINATION", tspvol_core::render::renderer::DEFAULT_TERMINATION)?;
+    m.add("MIN_STEP", tspvol_core::render::settings::MIN_STEP)?;
     Ok(())
 }

@@ -32,6 +32,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from ..errors import ParameterError, TspvolError
 from ..transfer import RECOMMENDED_COLORMAPS, colormap_names, colormap_table
+from ..histogram import value_histogram
 from ..tree import Tree
 from .session import SessionPool, encode
 from .view import MAX_AHEAD, FrameRequest, Limits, View, check_known, parse_frame_request
@@ -42,63 +43,11 @@ STATIC_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file
 DEFAULT_SESSION_BUDGET = "256MB"
 DEFAULT_MAX_SESSIONS = 8
 HISTOGRAM_BINS = 128
-# Voxels a histogram counts at most; more are sampled on a regular lattice.
-HISTOGRAM_SAMPLE = 4_000_000
-# Series of up to HISTOGRAM_READ voxels are read whole for the histogram, larger ones at
-# HISTOGRAM_STEPS evenly spaced steps, so that opening a large series stays quick.
-HISTOGRAM_READ = 64_000_000
-HISTOGRAM_STEPS = 8
 
 
 def histogram(tree: Tree, data=None, bins: int = HISTOGRAM_BINS) -> dict[str, Any]:
-    """Counts of values over the data range, for the opacity editor: from ``data`` when given,
-    else from the steps read through the tree's bricks (every step of a small series, a few of
-    a large one), sampled on a regular lattice beyond HISTOGRAM_SAMPLE voxels. Without readable
-    voxels, from the leaf bricks' per-step statistics (each brick's voxels spread evenly over
-    its [min, max])."""
-    lo, hi = (float(v) for v in tree.value_range)
-    if not hi > lo:
-        hi = lo + 1.0
-    edges = np.linspace(lo, hi, bins + 1)
-    T = tree.steps
-    step_voxels = int(np.prod(tree.shape[1:]))
-    if T * step_voxels <= HISTOGRAM_READ:
-        chosen = list(range(T))
-    else:
-        chosen = sorted(set(np.linspace(0, T - 1, min(T, HISTOGRAM_STEPS)).round().astype(int).tolist()))
-    if data is not None:
-        read = lambda t: data[t]  # noqa: E731
-    elif hasattr(tree, "read_step"):
-        read = tree.read_step
-    else:
-        read = None
-    if read is not None:
-        stride = max(1, math.ceil((len(chosen) * step_voxels / HISTOGRAM_SAMPLE) ** (1.0 / 3.0)))
-        try:
-            counts = sum(np.histogram(np.asarray(read(t))[::stride, ::stride, ::stride], bins=edges)[0] for t in chosen)
-        except (TspvolError, OSError):  # a store whose bricks cannot be read: use the statistics
-            read = None
-        else:
-            which = "every step" if len(chosen) == T else f"{len(chosen)} of {T} steps"
-            source = f"data, {which}" + ("" if stride == 1 else f", every {stride}th voxel per axis")
-    if read is None:
-        counts = _histogram_from_stats(tree, edges)
-        source = "brick statistics"
-    return {"edges": edges.tolist(), "counts": [int(c) for c in counts], "source": source}
-
-
-def _histogram_from_stats(tree: Tree, edges: np.ndarray) -> np.ndarray:
-    nodes, stats = tree.nodes(), tree.stats()
-    bins = len(edges) - 1
-    leaf = nodes["leaf"][stats["node"]] & (stats["a"] == stats["b"])
-    ids = stats["node"][leaf]
-    size = ((nodes["x1"] - nodes["x0"]) * (nodes["y1"] - nodes["y0"]) * (nodes["z1"] - nodes["z0"]))[ids]
-    vmin, vmax = stats["min"][leaf], stats["max"][leaf]
-    width = np.maximum(vmax - vmin, 1e-300)
-    overlap = np.clip(np.minimum(vmax[:, None], edges[None, 1:]) - np.maximum(vmin[:, None], edges[None, :-1]), 0, None)
-    constant = np.clip(np.searchsorted(edges, vmin, side="right") - 1, 0, bins - 1)[:, None] == np.arange(bins)[None, :]
-    share = np.where((vmax - vmin)[:, None] > 0, overlap / width[:, None], constant)
-    return np.rint((share * size[:, None]).sum(axis=0)).astype(np.int64)
+    """The histogram of values for the opacity editor (:func:`tspvol.histogram.value_histogram`)."""
+    return value_histogram(tree, data, bins)
 
 
 def _json_safe(value: Any) -> Any:

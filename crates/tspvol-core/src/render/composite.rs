@@ -1,10 +1,14 @@
-//! Partial images and front-to-back compositing.
+//! Partial images and their compositing: front to back (composite mode), or by maximum
+//! (maximum intensity projection).
 
 use rayon::prelude::*;
 
+use super::transfer::Classifier;
 use crate::brick::cache::Weigh;
 
-/// The premultiplied RGBA of one item over its screen footprint `[x0, x0 + width) x [y0, ...)`.
+/// The premultiplied RGBA of one item over its screen footprint `[x0, x0 + width) x [y0, ...)`;
+/// in MIP mode, channel 0 holds the largest sample value of the pixel's ray in the item
+/// (`NO_SAMPLE` where it took none) and the others are 0.
 pub struct PartialImage {
     pub x0: usize,
     pub y0: usize,
@@ -65,6 +69,39 @@ fn over(d: &mut [f32; 4], s: &[f32; 4]) {
         let t = 1.0 - d[3];
         *d = std::array::from_fn(|i| d[i] + t * s[i]);
     }
+}
+
+/// A MIP pixel whose ray took no sample (below every value).
+pub const NO_SAMPLE: f32 = f32::NEG_INFINITY;
+
+/// Combines MIP partial images into `target` (channel 0: largest value), in parallel over
+/// rows; any order gives the same result.
+pub fn maximum(target: &mut [[f32; 4]], width: usize, images: &[&PartialImage]) {
+    target.par_chunks_mut(width).enumerate().for_each(|(y, row)| {
+        for image in images {
+            let Some(src) = image.row(y) else { continue };
+            for (d, s) in row[image.x0..image.x0 + image.width].iter_mut().zip(src) {
+                d[0] = d[0].max(s[0]);
+            }
+        }
+    });
+}
+
+/// MIP values to straight RGBA, flattened to `height * width * 4` floats: the colour map at
+/// the pixel's largest value, opaque where the opacity function is above zero there.
+pub fn mip_image(mut pixels: Vec<[f32; 4]>, classifier: &Classifier) -> Vec<f32> {
+    pixels.par_chunks_mut(4096).for_each(|run| {
+        for p in run {
+            let v = p[0];
+            *p = if v > NO_SAMPLE && classifier.alpha(v) > 0.0 {
+                let [r, g, b] = classifier.color(v);
+                [r, g, b, 1.0]
+            } else {
+                [0.0; 4]
+            };
+        }
+    });
+    pixels.into_flattened()
 }
 
 /// Premultiplied to straight alpha, flattened to `height * width * 4` floats: in place, in

@@ -14,4 +14,5 @@ pub mod transfer;
 pub use camera::{Camera, Projection, Ray, View};
 pub use composite::PartialImage;
 pub use renderer::{Frame, FrameStats, RenderSettings, Renderer};
+pub use settings::Mode;
 pub use transfer::{Classifier, Scale, Shading, TransferFunction};

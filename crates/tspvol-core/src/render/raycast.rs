@@ -189,6 +189,22 @@ impl March<'_> {
 }
 
 impl March<'_> {
+    /// Maximum intensity projection: folds the values of samples `k0..=k1` into `max` (NaN
+    /// samples, whose stencil reads a missing voxel, are left out); returns the samples taken.
+    #[inline]
+    pub fn run_max(&self, ray: &Ray, k0: i32, k1: i32, max: &mut f32) -> u64 {
+        let (block, dt) = (self.block, self.dt);
+        let mut m = *max;
+        for k in k0..=k1 {
+            // f32::max ignores a NaN operand.
+            m = m.max(block.value(position(ray, k, dt)));
+        }
+        *max = m;
+        (k1 - k0 + 1).max(0) as u64
+    }
+}
+
+impl March<'_> {
     /// Four rays at once: `run` for each lane (the same arithmetic, so the same pixels and
     /// sample counts), with positions and interpolation four wide. A lane whose run
     /// `k0[l]..=k1[l]` is empty (k0 > k1) takes no samples.
@@ -324,6 +340,7 @@ mod tests {
             range: None,
             scale: Scale::Linear,
             opacity: vec![[1.2, 0.0], [2.0, 0.4], [4.0, 0.1]],
+            unit: None,
         };
         let classifier = tf.classifier([1.0, 5.0], 0.5).unwrap();
         let shading = Shading::default();

@@ -6,13 +6,16 @@
 use rayon::prelude::*;
 
 use super::camera::View;
+use super::composite::NO_SAMPLE;
 use super::raycast::{March, OwnedBox};
+use super::settings::Mode;
 use super::transfer::{Classifier, Shading};
 use crate::brick::Brick;
 use crate::volume::Grid;
 
 pub struct ReferenceImage {
-    /// Premultiplied RGBA, row-major.
+    /// Premultiplied RGBA, row-major; in MIP mode the largest value in channel 0 (as a MIP
+    /// partial image).
     pub pixels: Vec<[f32; 4]>,
     pub samples: u64,
 }
@@ -27,6 +30,7 @@ pub fn render_reference(
     shading: Option<&Shading>,
     dt: f32,
     termination: f32,
+    mode: Mode,
 ) -> ReferenceImage {
     let bounds = OwnedBox::grid(grid.dims);
     let march = March {
@@ -37,7 +41,11 @@ pub fn render_reference(
         dt,
         termination,
     };
-    let mut pixels = vec![[0.0f32; 4]; view.width * view.height];
+    let empty = match mode {
+        Mode::Composite => [0.0f32; 4],
+        Mode::Mip => [NO_SAMPLE, 0.0, 0.0, 0.0],
+    };
+    let mut pixels = vec![empty; view.width * view.height];
     let samples = pixels
         .par_chunks_mut(view.width)
         .enumerate()
@@ -46,7 +54,10 @@ pub fn render_reference(
             for (x, px) in row.iter_mut().enumerate() {
                 let ray = view.ray(x, y);
                 if let Some((k0, k1)) = bounds.samples(&ray, dt) {
-                    samples += march.run(&ray, k0, k1, px);
+                    samples += match mode {
+                        Mode::Composite => march.run(&ray, k0, k1, px),
+                        Mode::Mip => march.run_max(&ray, k0, k1, &mut px[0]),
+                    };
                 }
             }
             samples

@@ -11,9 +11,10 @@ use std::time::Instant;
 use rayon::prelude::*;
 
 use super::camera::{Camera, Projection, View};
-use super::composite::{composite, straight_alpha, PartialImage};
+use super::composite::{composite, maximum, mip_image, straight_alpha, PartialImage, NO_SAMPLE};
 use super::raycast::{constant_run, March, OwnedBox};
 use super::reference::render_reference;
+use super::settings::Mode;
 use super::transfer::{Classifier, Shading, TransferFunction};
 use crate::brick::cache::{ByteLru, Weigh};
 use crate::brick::{Brick, BrickSource};
@@ -28,11 +29,12 @@ pub struct RenderSettings {
     pub height: usize,
     pub camera: Camera,
     pub transfer: TransferFunction,
-    /// Sample step in world units.
+    /// Sample step in voxel lengths (the smallest spacing): `step * l` in world units.
     pub step: f64,
     pub shading: Option<Shading>,
     /// Accumulated opacity at which a ray stops.
     pub termination: f64,
+    pub mode: Mode,
 }
 
 pub const DEFAULT_MEMORY_BUDGET: usize = 512 << 20;
@@ -57,6 +59,8 @@ impl RenderSettings {
         }
         t.range.map(|r| r.map(f64::to_bits)).hash(&mut h);
         t.scale.hash(&mut h);
+        t.unit.map(f64::to_bits).hash(&mut h);
+        self.mode.hash(&mut h);
         for p in t.opacity.iter().flatten() {
             p.to_bits().hash(&mut h);
         }
@@ -225,12 +229,17 @@ impl Drop for Prefetcher {
 fn prepare(tree: &Tree, s: &RenderSettings) -> Result<Prepared> {
     s.validate()?;
     let view = View::new(&s.camera, &tree.grid, s.width, s.height)?;
-    let classifier = s.transfer.classifier(tree.value_range, s.step)?;
+    // The step is in voxel lengths, the opacity per `unit` world units (a voxel length unless
+    // the transfer function says otherwise): an image of data in metres is the image of the
+    // same data on a unit grid.
+    let l = tree.grid.voxel_length();
+    let dt = s.step * l;
+    let classifier = s.transfer.classifier(tree.value_range, dt / s.transfer.unit.unwrap_or(l))?;
     Ok(Prepared {
         view,
         classifier: Arc::new(classifier),
         key: s.key(),
-        dt: s.step as f32,
+        dt: dt as f32,
         termination: s.termination as f32,
     })
 }
@@ -366,10 +375,15 @@ impl Renderer {
                 self.settings.shading.as_ref(),
                 p.dt,
                 p.termination,
+                self.settings.mode,
             );
+            let image = match self.settings.mode {
+                Mode::Composite => straight_alpha(r.pixels),
+                Mode::Mip => mip_image(r.pixels, &p.classifier),
+            };
             let ms = start.elapsed().as_secs_f64() * 1e3;
             let stats = FrameStats { ms, render_ms: ms, samples: r.samples, ..Default::default() };
-            Ok(Frame { width: p.view.width, height: p.view.height, image: straight_alpha(r.pixels), stats })
+            Ok(Frame { width: p.view.width, height: p.view.height, image, stats })
         })
     }
 
@@ -382,7 +396,10 @@ impl Renderer {
 
         let mut stats = FrameStats { traverse_ms, ..Default::default() };
         let selected = items.len();
-        let visible: Vec<Item> = items.into_iter().filter(|item| !self.transparent(item)).collect();
+        let mip = self.settings.mode == Mode::Mip;
+        // A MIP pixel's value is the largest of all its samples, visible or not, so no item
+        // can be left out there.
+        let visible: Vec<Item> = items.into_iter().filter(|item| mip || !self.transparent(item)).collect();
         stats.items_skipped = (selected - visible.len()) as u64;
         for item in &visible {
             match item.kind {
@@ -428,9 +445,15 @@ impl Renderer {
                 _ => unreachable!("every visible item has an image by now"),
             })
             .collect();
-        let mut pixels = vec![[0.0f32; 4]; p.view.width * p.view.height];
-        composite(&mut pixels, p.view.width, &partials);
-        let image = straight_alpha(pixels);
+        let image = if mip {
+            let mut pixels = vec![[NO_SAMPLE, 0.0, 0.0, 0.0]; p.view.width * p.view.height];
+            maximum(&mut pixels, p.view.width, &partials);
+            mip_image(pixels, &p.classifier)
+        } else {
+            let mut pixels = vec![[0.0f32; 4]; p.view.width * p.view.height];
+            composite(&mut pixels, p.view.width, &partials);
+            straight_alpha(pixels)
+        };
         stats.composite_ms = ms_since(composite_start);
         stats.ms = ms_since(start);
         Ok(Frame { width: p.view.width, height: p.view.height, image, stats })
@@ -475,6 +498,18 @@ impl Renderer {
         Ok(cached)
     }
 
+    fn march<'a>(&'a self, brick: &'a Brick) -> March<'a> {
+        let p = &self.prepared;
+        March {
+            block: brick.block(),
+            classifier: &p.classifier,
+            shading: self.settings.shading.as_ref(),
+            inv_spacing: self.tree.grid.spacing.map(|s| (1.0 / s) as f32),
+            dt: p.dt,
+            termination: p.termination,
+        }
+    }
+
     fn render_item(&self, item: &Item, counters: &Counters) -> Result<PartialImage> {
         let p = &self.prepared;
         let tree = &self.tree;
@@ -483,11 +518,24 @@ impl Renderer {
         let (lo, hi) = bounds.corners();
         let [x0, x1, y0, y1] = p.view.footprint(lo, hi);
         let (width, height) = (x1.saturating_sub(x0), y1.saturating_sub(y0));
-        let mut image = PartialImage { x0, y0, width, height, pixels: vec![[0.0; 4]; width * height] };
+        let mip = self.settings.mode == Mode::Mip;
+        let empty = if mip { [NO_SAMPLE, 0.0, 0.0, 0.0] } else { [0.0; 4] };
+        let mut image = PartialImage { x0, y0, width, height, pixels: vec![empty; width * height] };
         if width == 0 || height == 0 {
             return Ok(image);
         }
         match item.kind {
+            Kind::Mean if mip => {
+                // The constant is the largest value of every ray that samples the box.
+                let mean = tree.stat(item.node as usize, item.span as usize).mean as f32;
+                image.pixels.par_chunks_mut(width).enumerate().for_each(|(row, out)| {
+                    for (col, px) in out.iter_mut().enumerate() {
+                        if bounds.samples(&p.view.ray(x0 + col, y0 + row), p.dt).is_some() {
+                            px[0] = mean;
+                        }
+                    }
+                });
+            }
             Kind::Mean => {
                 let mean = tree.stat(item.node as usize, item.span as usize).mean as f32;
                 let sample = p.classifier.classify(mean).unwrap_or([0.0; 4]);
@@ -500,17 +548,31 @@ impl Renderer {
                     }
                 });
             }
+            Kind::Data if mip => {
+                let cached = self.brick(node.leaf as usize, item.a as usize, counters)?;
+                let Cached::Brick(brick) = cached.as_ref() else { unreachable!("brick keys hold bricks") };
+                let march = self.march(brick);
+                let samples: u64 = image
+                    .pixels
+                    .par_chunks_mut(width)
+                    .enumerate()
+                    .map(|(row, out)| {
+                        let mut samples = 0;
+                        for (col, px) in out.iter_mut().enumerate() {
+                            let ray = p.view.ray(x0 + col, y0 + row);
+                            if let Some((k0, k1)) = bounds.samples(&ray, p.dt) {
+                                samples += march.run_max(&ray, k0, k1, &mut px[0]);
+                            }
+                        }
+                        samples
+                    })
+                    .sum();
+                counters.samples.fetch_add(samples, Ordering::Relaxed);
+            }
             Kind::Data => {
                 let cached = self.brick(node.leaf as usize, item.a as usize, counters)?;
                 let Cached::Brick(brick) = cached.as_ref() else { unreachable!("brick keys hold bricks") };
-                let march = March {
-                    block: brick.block(),
-                    classifier: &p.classifier,
-                    shading: self.settings.shading.as_ref(),
-                    inv_spacing: tree.grid.spacing.map(|s| (1.0 / s) as f32),
-                    dt: p.dt,
-                    termination: p.termination,
-                };
+                let march = self.march(brick);
                 // Rays go eight at a time in tiles of 4 x 2 pixels: neighbours in both
                 // directions enter and leave the box at nearly the same sample, so fewer lanes
                 // idle than in a row of eight.
@@ -601,10 +663,12 @@ mod tests {
                 range: None,
                 scale: Scale::Linear,
                 opacity: vec![[0.8, 0.0], [1.5, 0.05], [2.5, 0.3]],
+                unit: None,
             },
             step: 0.5,
             shading: shading.then(Shading::default),
             termination: DEFAULT_TERMINATION,
+            mode: Mode::Composite,
         }
     }
 

@@ -146,8 +146,8 @@ unsafe fn shade(shading: &Shading, s: [__m256; 4], g: [__m256; 3], view: &[__m25
     }
     let a = s[3];
     let specular = _mm256_mul_ps(_mm256_mul_ps(_mm256_set1_ps(shading.specular), power), a);
-    // A zero gradient leaves the sample unlit.
-    let lit_here = _mm256_cmp_ps::<_CMP_NEQ_UQ>(g2, _mm256_setzero_ps());
+    // A zero or NaN gradient leaves the sample unlit.
+    let lit_here = _mm256_cmp_ps::<_CMP_GT_OQ>(g2, _mm256_setzero_ps());
     let lit = |c: __m256| {
         let l = _mm256_min_ps(_mm256_add_ps(_mm256_mul_ps(c, diffuse), specular), a);
         _mm256_blendv_ps(c, l, lit_here)
@@ -196,8 +196,9 @@ unsafe fn opacity<const POINTS: usize>(w: &Wide, v: __m256) -> (__m256, __m256) 
         (gather(cols.x.as_ptr(), &at, 0), gather(cols.alpha.as_ptr(), &at, 0), gather(cols.slope.as_ptr(), &at, 0))
     };
     let alpha = _mm256_fmadd_ps(_mm256_sub_ps(v, sx), ss, sa);
-    // `classify` returns None for alpha <= 0: these lanes are its complement.
-    (alpha, _mm256_cmp_ps::<_CMP_NLE_UQ>(alpha, zero))
+    // `classify` returns None unless alpha > 0 (ordered: a NaN alpha is refused too): these
+    // lanes are its complement.
+    (alpha, _mm256_cmp_ps::<_CMP_GT_OQ>(alpha, zero))
 }
 
 /// The classifier's constants as vectors, set up once per march: opacity points, the segment
@@ -634,7 +635,7 @@ mod tests {
 
     fn transfer(opacity: Vec<[f64; 2]>, scale: Scale) -> TransferFunction {
         let colors = (0..7).map(|i| [i as f32 / 6.0, 1.0 - i as f32 / 6.0, (i % 3) as f32 / 2.0]).collect();
-        TransferFunction { colors, range: Some([0.1, 3.0]), scale, opacity }
+        TransferFunction { colors, range: Some([0.1, 3.0]), scale, opacity, unit: None }
     }
 
     /// Every classifier shape, eight lanes against the scalar march: the same bits in every

@@ -1,8 +1,10 @@
 //! The 1-D transfer function: a colour map over a value range (linear or log) and a
-//! piecewise-linear opacity in alpha per unit world length, clamped beyond its end points.
-//! `Classifier` is the transfer function prepared for one sample step: per-sample opacity
-//! 1 - (1 - alpha)^dt, colour lookup, and the exact "transparent over an interval" test that the
-//! item skip relies on.
+//! piecewise-linear opacity, alpha being the opacity of a slab `unit` world units thick (one
+//! voxel length by default), clamped beyond its end points. `Classifier` is the transfer
+//! function prepared for one sample step: per-sample opacity 1 - (1 - alpha)^(dt / unit),
+//! colour lookup, and the exact "transparent over an interval" test that the item skip relies
+//! on. A missing voxel (NaN) in a sample's stencil makes the sample NaN, and a NaN sample is
+//! transparent.
 
 use crate::error::{Error, Result};
 
@@ -19,8 +21,10 @@ pub struct TransferFunction {
     /// Colour range; None = the data's range.
     pub range: Option<[f64; 2]>,
     pub scale: Scale,
-    /// Opacity control points (data value, alpha per unit world length), values ascending.
+    /// Opacity control points (data value, alpha per `unit`), values ascending.
     pub opacity: Vec<[f64; 2]>,
+    /// The thickness in world units that an alpha is the opacity of; None = one voxel length.
+    pub unit: Option<f64>,
 }
 
 impl TransferFunction {
@@ -57,11 +61,17 @@ impl TransferFunction {
         if self.scale == Scale::Log && self.range.is_some_and(|[lo, _]| lo <= 0.0) {
             return Err(Error::parameter(what, "a log scale needs a range with low > 0"));
         }
+        if let Some(unit) = self.unit {
+            if !(unit.is_finite() && unit > 0.0) {
+                return Err(Error::parameter(what, format!("unit must be finite and > 0, got {unit}")));
+            }
+        }
         Ok(())
     }
 
-    /// Prepares the function for sample step `dt` (world units) on data of range `data_range`.
-    pub fn classifier(&self, data_range: [f32; 2], dt: f64) -> Result<Classifier> {
+    /// Prepares the function for samples `steps_per_unit` of its `unit` apart (the sample step
+    /// in world units over the unit) on data of range `data_range`.
+    pub fn classifier(&self, data_range: [f32; 2], steps_per_unit: f64) -> Result<Classifier> {
         self.validate()?;
         let [mut lo, mut hi] = self.range.unwrap_or([data_range[0] as f64, data_range[1] as f64]);
         if self.scale == Scale::Log {
@@ -121,7 +131,7 @@ impl TransferFunction {
             color_scale: ((self.colors.len() - 1) as f64 / (hi - lo)) as f32,
             color_offset: (-lo * (self.colors.len() - 1) as f64 / (hi - lo)) as f32,
             log: self.scale == Scale::Log,
-            correction: OpacityCorrection::new(dt),
+            correction: OpacityCorrection::new(steps_per_unit),
         })
     }
 }
@@ -233,11 +243,12 @@ pub struct Classifier {
 
 impl Classifier {
     /// Premultiplied RGB and the opacity of one sample of value `v`, or None where the
-    /// opacity is zero.
+    /// opacity is zero or `v` is NaN (a missing voxel in the sample's stencil).
     #[inline(always)]
     pub fn classify(&self, v: f32) -> Option<[f32; 4]> {
         let alpha = self.alpha(v);
-        if alpha <= 0.0 {
+        // Written so that a NaN alpha (of a NaN value) is refused too.
+        if !(alpha > 0.0) {
             return None;
         }
         let a = self.correction.apply(alpha);
@@ -308,11 +319,12 @@ impl Default for Shading {
 }
 
 impl Shading {
-    /// Lit premultiplied sample for a world-space gradient; a zero gradient leaves it unlit.
+    /// Lit premultiplied sample for a world-space gradient; a zero gradient leaves it unlit,
+    /// and so does a NaN one (a missing voxel among the gradient's neighbours).
     #[inline(always)]
     pub fn apply(&self, sample: [f32; 4], gradient: [f32; 3], world_dir: [f32; 3]) -> [f32; 4] {
         let g2 = gradient[0] * gradient[0] + gradient[1] * gradient[1] + gradient[2] * gradient[2];
-        if g2 == 0.0 {
+        if !(g2 > 0.0) {
             return sample;
         }
         let inv = 1.0 / g2.sqrt();
@@ -331,7 +343,13 @@ mod tests {
     use super::*;
 
     fn tf(opacity: Vec<[f64; 2]>) -> TransferFunction {
-        TransferFunction { colors: vec![[0.0; 3], [1.0; 3]], range: Some([0.0, 10.0]), scale: Scale::Linear, opacity }
+        TransferFunction {
+            colors: vec![[0.0; 3], [1.0; 3]],
+            range: Some([0.0, 10.0]),
+            scale: Scale::Linear,
+            opacity,
+            unit: None,
+        }
     }
 
     #[test]

@@ -4,6 +4,10 @@
 
 use crate::error::{Error, Result};
 
+/// The smallest voxel spacing, and the largest world coordinate or extent, a grid may have.
+pub const MIN_SPACING: f64 = 1e-30;
+pub const MAX_EXTENT: f64 = 1e30;
+
 #[derive(Clone, Debug, PartialEq)]
 pub struct Grid {
     /// Voxels per axis, `[nx, ny, nz]`.
@@ -25,13 +29,30 @@ impl Grid {
         if dims.iter().any(|&n| n > i32::MAX as usize / 4) {
             return Err(Error::Shape("the grid is too large along one axis".into()));
         }
-        if spacing.iter().any(|s| !(s.is_finite() && *s > 0.0)) {
-            return Err(Error::parameter("spacing", format!("must be finite and > 0, got {spacing:?}")));
+        // Bounded so that every world length the camera and the ray set-up compute (squared
+        // diagonals included) is a finite, normal f64.
+        if spacing.iter().any(|s| !(s.is_finite() && (MIN_SPACING..=MAX_EXTENT).contains(s))) {
+            return Err(Error::parameter(
+                "spacing",
+                format!("must be finite, from {MIN_SPACING:e} to {MAX_EXTENT:e}, got {spacing:?}"),
+            ));
         }
-        if origin.iter().any(|o| !o.is_finite()) {
-            return Err(Error::parameter("origin", format!("must be finite, got {origin:?}")));
+        if origin.iter().any(|o| !(o.is_finite() && o.abs() <= MAX_EXTENT)) {
+            return Err(Error::parameter("origin", format!("must be finite, within +-{MAX_EXTENT:e}, got {origin:?}")));
+        }
+        if (0..3).any(|a| (dims[a] - 1) as f64 * spacing[a] > MAX_EXTENT) {
+            return Err(Error::parameter(
+                "spacing",
+                format!("the grid would span more than {MAX_EXTENT:e} world units: spacing {spacing:?}"),
+            ));
         }
         Ok(Grid { dims, spacing, origin })
+    }
+
+    /// The voxel length l: the smallest spacing. Sample steps are given in voxel lengths, and a
+    /// transfer function's opacity is per voxel length unless it says otherwise.
+    pub fn voxel_length(&self) -> f64 {
+        self.spacing.iter().copied().fold(f64::INFINITY, f64::min)
     }
 
     pub fn voxels(&self) -> usize {

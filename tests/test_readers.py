@@ -17,6 +17,26 @@ import pytest
 from render_helpers import tspvol  # noqa: F401,I001  (imports tspvol, retrying while the core is rebuilt)
 from tspvol import errors as E
 from tspvol.inputs import load_input
+from reader_helpers import (  # noqa: I001
+    NX,
+    NY,
+    NZ,
+    T,
+    TIMES,
+    assert_reads,
+    dataset,
+    message,
+    needs_vtk,
+    needs_xarray,
+    netcdf,  # noqa: F401 (a fixture)
+    series,
+    vti_series,  # noqa: F401 (a fixture)
+    vtk,
+    write_pvd,
+    write_steps,
+    write_vti,
+    xr,
+)
 from tspvol.readers import (
     ArrayReader,
     NpyReader,
@@ -27,47 +47,6 @@ from tspvol.readers import (
     natural_key,
     open_reader,
 )
-
-try:  # the readers of simulation formats are the optional extra tspvol[io]
-    import xarray as xr
-except ImportError:  # pragma: no cover
-    xr = None
-try:
-    import vtk
-except ImportError:  # pragma: no cover
-    vtk = None
-needs_xarray = pytest.mark.skipif(xr is None, reason="xarray is not installed (pip install 'tspvol[io]')")
-needs_vtk = pytest.mark.skipif(vtk is None, reason="vtk is not installed (pip install 'tspvol[io]')")
-
-T, NZ, NY, NX = 3, 2, 3, 4
-
-
-def series(dtype=np.float32, T=T, nz=NZ, ny=NY, nx=NX, offset=0):
-    """(T, nz, ny, nx), every value distinct: 1000 t + 100 z + 10 y + x (+ offset)."""
-    t, z, y, x = np.meshgrid(*(np.arange(n) for n in (T, nz, ny, nx)), indexing="ij")
-    return (1000 * t + 100 * z + 10 * y + x + offset).astype(dtype)
-
-
-def assert_reads(reader, data):
-    """The reader gives ``data`` back step by step, exactly, as C-contiguous source-dtype arrays."""
-    assert isinstance(reader, Reader)
-    assert reader.shape == data.shape
-    assert len(reader) == data.shape[0]
-    assert reader.dtype == data.dtype.newbyteorder("=")
-    for t in range(data.shape[0]):
-        step = reader.read_step(t)
-        assert type(step) is np.ndarray
-        assert step.shape == data.shape[1:]
-        assert step.dtype == data.dtype.newbyteorder("=")
-        assert step.dtype.isnative
-        assert step.flags.c_contiguous
-        np.testing.assert_array_equal(step, data[t], strict=False)
-        assert np.array_equal(step, data[t])
-
-
-def message(excinfo) -> str:
-    return str(excinfo.value)
-
 
 # =============================================================================== arrays
 @pytest.mark.parametrize("dtype", [np.float32, np.float64, np.int16, np.uint8, np.int64, np.float16])
@@ -148,19 +127,31 @@ def test_array_reader_refuses_bad_arrays(bad, error, words):
         assert word in message(excinfo)
 
 
-@pytest.mark.parametrize("value, shown", [(np.nan, "NaN"), (np.inf, "+Inf"), (-np.inf, "-Inf")])
-def test_array_reader_refuses_non_finite_naming_step_and_voxel(value, shown):
+@pytest.mark.parametrize("value, shown", [(np.inf, "+Inf"), (-np.inf, "-Inf")])
+def test_array_reader_refuses_inf_naming_step_and_voxel(value, shown):
     data = series()
     data[1, 1, 2, 0] = value
     data[1, 1, 2, 3] = value
+    data[1, 0, 0, 1] = np.nan  # a missing voxel before them is not what is reported
     reader = ArrayReader(data, description="my data")
     assert np.array_equal(reader.read_step(0), data[0])  # the check is per step
     with pytest.raises(E.NonFiniteError) as excinfo:
         reader.read_step(1)
     text = message(excinfo)
     assert "step 1 of my data" in text
-    assert "(z, y, x) = (1, 2, 0)" in text and shown in text and "2 non-finite" in text
+    assert "(z, y, x) = (1, 2, 0)" in text and shown in text and "2 infinite" in text
     assert isinstance(excinfo.value, ValueError)
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64, np.float16])
+def test_array_reader_passes_nan_through_as_missing(dtype):
+    data = series(dtype)
+    data[1, 1, 2, 0] = np.nan
+    data[2] = np.nan  # a step with no value at all
+    reader = ArrayReader(data)
+    assert reader.dtype == np.dtype(dtype)
+    assert_reads(reader, data)
+    assert np.isnan(reader.read_step(1)[1, 2, 0]) and np.count_nonzero(np.isnan(reader.read_step(1))) == 1
 
 
 def test_step_index_is_checked():
@@ -230,30 +221,22 @@ def test_npy_file_refusals(tmp_path):
         open_reader(tmp_path / "two.npz")
 
 
-def test_npy_file_nan_names_file_step_and_voxel(tmp_path):
+def test_npy_file_inf_names_file_step_and_voxel_and_nan_passes(tmp_path):
     data = series(np.float64)
-    data[2, 0, 1, 3] = np.nan
+    data[1, 1, 0, 2] = np.nan
+    data[2, 0, 1, 3] = -np.inf
     path = tmp_path / "bad.npy"
     np.save(path, data)
     reader = open_reader(path)
-    reader.read_step(1)
+    np.testing.assert_array_equal(reader.read_step(1), data[1])  # NaN where the file has NaN
+    assert np.isnan(reader.read_step(1)[1, 0, 2])
     with pytest.raises(E.NonFiniteError) as excinfo:
         reader.read_step(2)
     text = message(excinfo)
-    assert "step 2" in text and str(path) in text and "(0, 1, 3)" in text and "NaN" in text
+    assert "step 2" in text and str(path) in text and "(0, 1, 3)" in text and "-Inf" in text
 
 
 # =============================================================================== step files
-def write_steps(directory, data, name="step_{}.npy", order=None):
-    directory.mkdir(exist_ok=True)
-    paths = []
-    for t in order if order is not None else range(len(data)):
-        path = directory / name.format(t)
-        np.save(path, data[t])
-        paths.append(path)
-    return paths
-
-
 def test_natural_key_orders_numbers_as_numbers():
     names = ["step_10.npy", "step_2.npy", "step_1.npy", "step_0.npy"]
     assert sorted(names, key=natural_key) == ["step_0.npy", "step_1.npy", "step_2.npy", "step_10.npy"]
@@ -375,12 +358,15 @@ def test_npy_series_checks_each_file_as_it_is_read(tmp_path):
     assert "step 2" in message(excinfo) and str(paths[2]) in message(excinfo)
 
 
-def test_npy_series_nan_names_file_step_and_voxel(tmp_path):
+def test_npy_series_inf_names_file_step_and_voxel_and_nan_passes(tmp_path):
     data = series()
-    data[2, 1, 0, 3] = np.nan
+    data[1, 0, 2, 1] = np.nan
+    data[2, 1, 0, 3] = np.inf
     d = tmp_path / "nan"
     write_steps(d, data)
     reader = open_reader(d)
+    np.testing.assert_array_equal(reader.read_step(1), data[1])
+    assert np.isnan(reader.read_step(1)[0, 2, 1])
     with pytest.raises(E.NonFiniteError) as excinfo:
         reader.read_step(2)
     text = message(excinfo)
@@ -463,28 +449,6 @@ def test_one_raw_file_holding_every_step(tmp_path):
 
 
 # =============================================================================== NetCDF
-
-XS = 10.0 + 0.5 * np.arange(NX)
-YS = -1.0 + 2.0 * np.arange(NY)
-ZS = 3.0 + 0.25 * np.arange(NZ)
-TIMES = np.array([0.0, 0.1, 0.25])
-
-
-def dataset(data=None, name="rho", dims=("time", "z", "y", "x"), coords=True, extra=None):
-    data = series(np.int16) if data is None else data
-    variables = {name: (dims, data)}
-    variables.update(extra or {})
-    c = {"time": TIMES, "x": XS, "y": YS, "z": ZS} if coords else {}
-    return xr.Dataset(variables, coords={k: v for k, v in c.items() if k in dims})
-
-
-@pytest.fixture
-def netcdf(tmp_path):
-    path = tmp_path / "flow.nc"
-    extra = {"mask": (("y", "x"), np.ones((NY, NX), np.int8))}
-    dataset(extra=extra).to_netcdf(path, engine="netcdf4")
-    return path
-
 
 @needs_xarray
 def test_netcdf_reads_back_with_grid_and_times(netcdf):
@@ -611,9 +575,10 @@ def test_netcdf_non_numeric_variable(tmp_path):
 
 
 @needs_xarray
-def test_netcdf_nan_names_file_step_and_voxel(tmp_path):
+def test_netcdf_inf_names_file_step_and_voxel_and_nan_passes(tmp_path):
     data = series(np.float32)
-    data[1, 0, 1, 2] = np.nan
+    data[1, 0, 1, 2] = np.inf
+    data[2, 1, 1, 1] = np.nan
     path = tmp_path / "holes.nc"
     dataset(data).to_netcdf(path)
     reader = open_reader(path)
@@ -622,6 +587,8 @@ def test_netcdf_nan_names_file_step_and_voxel(tmp_path):
         reader.read_step(1)
     text = message(excinfo)
     assert "step 1 of NetCDF" in text and str(path) in text and "(0, 1, 2)" in text
+    np.testing.assert_array_equal(reader.read_step(2), data[2])
+    assert np.isnan(reader.read_step(2)[1, 1, 1])
 
 
 @needs_xarray
@@ -708,50 +675,6 @@ def test_zarr_written_by_zarr(tmp_path):
 
 
 # =============================================================================== VTK
-
-
-def write_vti(path, arrays, spacing=(1.0, 1.0, 1.0), origin=(0.0, 0.0, 0.0), active=None, start=(0, 0, 0)):
-    """A .vti file whose point data are ``arrays`` (name -> (nz, ny, nx) or (nz, ny, nx, c))."""
-    from vtk.util import numpy_support
-
-    first = next(iter(arrays.values()))
-    nz, ny, nx = first.shape[:3]
-    image = vtk.vtkImageData()
-    image.SetExtent(start[0], start[0] + nx - 1, start[1], start[1] + ny - 1, start[2], start[2] + nz - 1)
-    image.SetSpacing(*spacing)
-    image.SetOrigin(*origin)
-    for name, values in arrays.items():
-        flat = values.reshape(nz * ny * nx, -1) if values.ndim == 4 else values.reshape(-1)
-        array = numpy_support.numpy_to_vtk(np.ascontiguousarray(flat), deep=True)
-        array.SetName(name)
-        image.GetPointData().AddArray(array)
-    if active is not None:
-        image.GetPointData().SetActiveScalars(active)
-    writer = vtk.vtkXMLImageDataWriter()
-    writer.SetFileName(str(path))
-    writer.SetInputData(image)
-    assert writer.Write() == 1
-
-
-def write_pvd(path, entries):
-    lines = ['<?xml version="1.0"?>', '<VTKFile type="Collection" version="0.1">', "  <Collection>"]
-    lines += [f'    <DataSet timestep="{t}" part="{part}" file="{f}"/>' for t, f, part in entries]
-    lines += ["  </Collection>", "</VTKFile>"]
-    path.write_text("\n".join(lines))
-
-
-@pytest.fixture
-def vti_series(tmp_path):
-    d = tmp_path / "vtk"
-    d.mkdir()
-    rho, p = series(np.int16), series(np.float64, offset=0.5)
-    for t in range(T):
-        write_vti(d / f"flow_{t}.vti", {"rho": rho[t], "p": p[t]}, spacing=(0.5, 2.0, 0.25),
-                  origin=(10.0, -1.0, 3.0), active="rho")
-    # Listed out of time order: the reader sorts by timestep.
-    write_pvd(tmp_path / "flow.pvd", [(TIMES[2], "vtk/flow_2.vti", 0), (TIMES[0], "vtk/flow_0.vti", 0),
-                                      (TIMES[1], "vtk/flow_1.vti", 0)])
-    return tmp_path, rho, p
 
 
 @needs_vtk

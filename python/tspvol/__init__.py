@@ -8,7 +8,7 @@
 (64, 64, 4)
 """
 
-from . import datasets, errors
+from . import datasets, errors, readers
 from .camera import Camera
 from .render import DEFAULT_MEMORY_BUDGET, Frame, Renderer
 from .transfer import TransferFunction
@@ -27,4 +27,5 @@ __all__ = [
     "datasets",
     "errors",
     "open",
+    "readers",
 ]

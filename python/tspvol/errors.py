@@ -1,9 +1,9 @@
 """Every exception tspvol raises.
 
 Input errors subclass :class:`ValueError` (a step out of range also subclasses
-:class:`IndexError`), wrong argument types subclass :class:`TypeError` and a missing
-store subclasses :class:`FileNotFoundError`, so ordinary ``except ValueError`` code
-keeps working.  The Rust core reports a typed error kind; the binding maps each
+:class:`IndexError`), wrong argument types subclass :class:`TypeError`, a missing
+store subclasses :class:`FileNotFoundError` and a missing optional package
+:class:`ImportError`, so ordinary ``except ValueError`` code keeps working.  The Rust core reports a typed error kind; the binding maps each
 kind onto one class here and nowhere else.
 """
 
@@ -20,6 +20,7 @@ __all__ = [
     "InputTypeError",
     "StoreNotFoundError",
     "StoreError",
+    "MissingDependencyError",
 ]
 
 
@@ -61,3 +62,8 @@ class StoreNotFoundError(TspvolError, FileNotFoundError):
 
 class StoreError(InvalidInputError):
     """A store that is incomplete, corrupted or of an unknown format."""
+
+
+class MissingDependencyError(TspvolError, ImportError):
+    """An optional package that reading an input needs (xarray, netCDF4/h5netcdf, h5py, vtk)
+    cannot be imported; the message names the extra to install."""

@@ -21,8 +21,8 @@ from typing import Any
 
 import numpy as np
 
-from . import datasets
-from .errors import InvalidInputError, ParameterError, ShapeError, StoreNotFoundError
+from . import datasets, readers
+from .errors import ParameterError
 
 __all__ = ["load_input", "size_names", "describe_inputs", "FILE_INPUTS"]
 
@@ -72,16 +72,10 @@ def load_input(spec: str, *, var: str | None = None, time_dim: str | None = None
         if colon and not sizes:
             raise ParameterError(f"{spec!r}: sizes missing after ':'; for example {name}:{_example(name)}")
         return _generate(name, sizes, spec)
-    path, var_from_spec = _split_var(spec)
-    if path is not None:
-        if var is not None:
-            raise ParameterError(f"{spec!r}: the variable is given twice (after ':' and as var={var!r})")
-        options["var"] = var_from_spec
-        return _open_files(path, options)
-    if _looks_like_path(spec):
+    if _looks_like_path(spec) or _names_a_variable(spec):
         if spec.endswith(".npy") and not glob.has_magic(spec) and all(v is None for v in options.values()):
             return _load_npy(spec)
-        return _open_files(spec, options)
+        return readers.open_reader(spec, **options)
     known = ", ".join(sorted(datasets.DATASETS))
     raise ParameterError(f"unknown data set {name!r}: choose one of {known}, or give a path to a .npy file or another input file")
 
@@ -91,20 +85,10 @@ def _looks_like_path(spec: str) -> bool:
             or spec.lower().rstrip(os.sep).endswith(_FILE_SUFFIXES))
 
 
-def _split_var(spec: str) -> tuple[str | None, str | None]:
-    """``("data.nc", "rho")`` for ``data.nc:rho`` when ``data.nc`` exists and the whole does not."""
-    if os.path.exists(spec) or ":" not in spec:
-        return None, None
-    path, _, var = spec.rpartition(":")
-    if var and (os.path.exists(path) or glob.has_magic(path)):
-        return path, var
-    return None, None
-
-
-def _open_files(spec: str, options: dict):
-    from .readers import open_reader
-
-    return open_reader(spec, **options)
+def _names_a_variable(spec: str) -> bool:
+    """``data.nc:rho`` with ``data.nc`` there (``open_reader`` splits it)."""
+    path, colon, var = spec.rpartition(":")
+    return bool(colon and var and (os.path.exists(path) or glob.has_magic(path)))
 
 
 def _generate(name: str, sizes: str, spec: str) -> np.ndarray:
@@ -135,16 +119,6 @@ def _example(name: str) -> str:
 
 
 def _load_npy(path: str) -> np.ndarray:
-    if not os.path.isfile(path):
-        raise StoreNotFoundError(f"no such file: {path!r} (INPUT is a data set name or a .npy file)")
-    try:
-        # Memory-mapped so that only what the build touches is read, and pickles are refused.
-        array = np.load(path, mmap_mode="r", allow_pickle=False)
-    except (ValueError, OSError) as exc:
-        raise InvalidInputError(f"{path!r} is not a readable .npy file: {exc}") from None
-    if not isinstance(array, np.ndarray):  # an .npz archive opens as a mapping of arrays
-        raise InvalidInputError(f"{path!r} holds several arrays (.npz); save one (T, nz, ny, nx) array with np.save")
-    if array.ndim != 4:
-        hint = "; add a time axis with array[None]" if array.ndim == 3 else ""
-        raise ShapeError(f"{path!r}: expected a 4-D (T, nz, ny, nx) array, got shape {array.shape}{hint}")
-    return array
+    """The memory map of a ``.npy`` file, checked by :class:`tspvol.readers.NpyReader` (header,
+    shape, dtype): only what the build touches is read, and pickles are refused."""
+    return readers.NpyReader(path).array

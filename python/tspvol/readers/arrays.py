@@ -44,7 +44,7 @@ class ArrayReader(Reader):
             except Exception as exc:  # an object numpy cannot turn into an array
                 raise InputTypeError(f"{self.description}: not array-like ({type(array).__name__}): {exc}") from None
         if description is None:
-            self.description = f"{type(array).__name__} array"
+            self.description = _describe(array)
         shape = tuple(array.shape)
         if len(shape) != 4:
             hint = "; add a time axis with array[None]" if len(shape) == 3 else ""
@@ -92,6 +92,12 @@ class ArrayReader(Reader):
             step = step.view()
             step.flags.writeable = False  # a view of the caller's array: reading must not change it
         return step
+
+
+def _describe(array: Any) -> str:
+    if type(array).__module__.split(".")[0] == "h5py" and hasattr(array, "file"):
+        return f"HDF5 dataset {array.name!r} in {array.file.filename}"
+    return f"{type(array).__name__} array"
 
 
 def lazy_array(obj: Any) -> bool:

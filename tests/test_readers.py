@@ -31,7 +31,6 @@ from reader_helpers import (  # noqa: I001
     netcdf,  # noqa: F401 (a fixture)
     series,
     vti_series,  # noqa: F401 (a fixture)
-    vtk,
     write_pvd,
     write_steps,
     write_vti,

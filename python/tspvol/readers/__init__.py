@@ -92,6 +92,7 @@ from __future__ import annotations
 import glob as globlib
 import os
 from dataclasses import dataclass
+from functools import partial
 from typing import Any, Callable, Sequence
 
 from ..errors import InvalidInputError, ParameterError, StoreNotFoundError
@@ -133,16 +134,14 @@ __all__ = [
     "UNIFORM_RTOL",
 ]
 
-OPTIONS = ("var", "time_dim", "shape", "dtype")
-
-
 # ============================================================================ the table
 @dataclass(frozen=True)
 class Format:
     """One kind of input file: its name in messages, the name endings that select it, the
-    :func:`open_reader` options it takes, and its openers: ``open(path, **options)`` for one
-    path (as the user wrote it), ``open_steps(files, description, **options)`` for step files
-    (None when a series of such files is not read)."""
+    :func:`open_reader` options it takes (passed to the openers by name), and its openers:
+    ``open(path, **options)`` for one path (as the user wrote it), ``open_steps(files,
+    description=..., **options)`` for step files (None when a series of such files is not
+    read)."""
 
     name: str
     suffixes: tuple[str, ...]
@@ -161,24 +160,17 @@ def _pvd(path: str, var: str | None = None) -> Reader:
 
 
 FORMATS: tuple[Format, ...] = (
-    Format(".npy file", (".npy",), (), NpyReader,
-           lambda files, description: StepFilesReader(files, kind="npy", description=description)),
-    Format("NetCDF", NETCDF_SUFFIXES, ("var", "time_dim"),
-           lambda path, var=None, time_dim=None: open_xarray_file(os.path.abspath(path), path, "NetCDF", var, time_dim)),
-    Format("HDF5", HDF5_SUFFIXES, ("var", "time_dim"),
-           lambda path, var=None, time_dim=None: open_xarray_file(os.path.abspath(path), path, "HDF5", var, time_dim)),
-    Format("Zarr", (".zarr",), ("var", "time_dim"),
-           lambda path, var=None, time_dim=None: open_zarr(os.path.abspath(path), path, var, time_dim)),
+    Format(".npy file", (".npy",), (), NpyReader, partial(StepFilesReader, kind="npy")),
+    Format("NetCDF", NETCDF_SUFFIXES, ("var", "time_dim"), partial(open_xarray_file, kind="NetCDF")),
+    Format("HDF5", HDF5_SUFFIXES, ("var", "time_dim"), partial(open_xarray_file, kind="HDF5")),
+    Format("Zarr", (".zarr",), ("var", "time_dim"), open_zarr),
     Format("VTK collection", (".pvd",), ("var",), _pvd),
     Format("VTK file", (".vti",), ("var",),
-           lambda path, var=None: VtiSeriesReader([path], var=var, description=f"VTK file {path}"),
-           lambda files, description, var=None: VtiSeriesReader(files, var=var, description=description)),
+           lambda path, var=None: VtiSeriesReader([path], var=var, description=f"VTK file {path}"), VtiSeriesReader),
     Format(".npz archive", (".npz",), (), _npz),
 )
 # Files of any other name, given shape and dtype.
-RAW = Format("raw file", (), ("shape", "dtype"), lambda path, shape=None, dtype=None: raw_file(path, shape, dtype),
-             lambda files, description, shape=None, dtype=None: StepFilesReader(
-                 files, kind="raw", shape=shape, dtype=dtype, description=description))
+RAW = Format("raw file", (), ("shape", "dtype"), raw_file, partial(StepFilesReader, kind="raw"))
 _BY_SUFFIX = {suffix: f for f in FORMATS for suffix in f.suffixes}
 _NPY = _BY_SUFFIX[".npy"]
 
@@ -301,7 +293,7 @@ def _open_files(files: list[str], options: dict, where: str, *, ordered: bool) -
         files = order_step_files(files, where)
     kind = {"VTK file": "VTK", ".npy file": "npy"}.get(fmt.name, "raw")
     description = f"{kind} series ({where})" if ordered else f"{kind} series {where} ({len(files)} files)"
-    return fmt.open_steps(files, description, **_options_for(options, fmt.options, description))
+    return fmt.open_steps(files, description=description, **_options_for(options, fmt.options, description))
 
 
 def _option_use(name: str) -> str:

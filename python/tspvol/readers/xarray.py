@@ -239,11 +239,11 @@ def _split_group(var: str | None) -> tuple[str | None, str | None]:
     return None, var
 
 
-def open_xarray_file(path: str, given: str, kind: str, var: str | None = None,
-                     time_dim: str | None = None) -> XarrayReader:
-    """A NetCDF or HDF5 (``kind``) file; ``var`` may name a group (``group/name``)."""
+def open_xarray_file(path: str, *, kind: str, var: str | None = None, time_dim: str | None = None) -> XarrayReader:
+    """A NetCDF or HDF5 (``kind``) file at ``path`` (as written); ``var`` may name a group
+    (``group/name``)."""
     group, name = _split_group(var)
-    label = f"{kind} {given}" + (f" group {group!r}" if group else "")
+    label = f"{kind} {path}" + (f" group {group!r}" if group else "")
     xr = optional_import("xarray", f"reading {label}")
     kwargs: dict[str, Any] = {"cache": False, "group": group}
     if kind == "HDF5":
@@ -254,20 +254,21 @@ def open_xarray_file(path: str, given: str, kind: str, var: str | None = None,
     else:
         kwargs.update(engine=_netcdf_engine(label))
     try:
-        dataset = xr.open_dataset(path, **kwargs)
+        dataset = xr.open_dataset(os.path.abspath(path), **kwargs)
     except (OSError, ValueError, KeyError, TypeError) as exc:
         raise InvalidInputError(f"{label}: not readable as {kind}: {_first_line(exc)}") from None
     try:
-        return XarrayReader(dataset, var=name, time_dim=time_dim, label=label, path=path)
+        return XarrayReader(dataset, var=name, time_dim=time_dim, label=label, path=os.path.abspath(path))
     except Exception:
         dataset.close()
         raise
 
 
-def open_zarr(path: str, given: str, var: str | None = None, time_dim: str | None = None) -> Reader:
-    """A Zarr store: through xarray when its arrays have dimension names, else a plain group
-    (or array) through zarr."""
-    label = f"Zarr {given}"
+def open_zarr(path: str, var: str | None = None, time_dim: str | None = None) -> Reader:
+    """A Zarr store at ``path`` (as written): through xarray when its arrays have dimension
+    names, else a plain group (or array) through zarr."""
+    label = f"Zarr {path}"
+    path = os.path.abspath(path)
     zarr = optional_import("zarr", f"reading {label}", install="pip install zarr")
     try:
         root = zarr.open(store=path, mode="r")
@@ -276,7 +277,7 @@ def open_zarr(path: str, given: str, var: str | None = None, time_dim: str | Non
     if isinstance(root, zarr.Array):
         if var is not None or time_dim is not None:
             raise ParameterError(f"{label}: holds a single array (time first); var and time_dim do not apply")
-        return ArrayReader(root, description=f"Zarr array {given}")
+        return ArrayReader(root, description=label.replace("Zarr", "Zarr array", 1))
     if not _has_dimension_names(root):
         return _plain_zarr_group(root, label, var, time_dim)
     xr = optional_import("xarray", f"reading {label}")

@@ -216,6 +216,11 @@ class Metric(str, Enum):
     cov = "cov"
 
 
+class Mode(str, Enum):
+    composite = "composite"
+    mip = "mip"
+
+
 INPUT_HELP = (f"A data set, optionally sized: {describe_inputs()}; or input files: a .npy file holding a "
               "(T, nz, ny, nx) array, a directory or glob of per-step .npy or raw files, a NetCDF/HDF5/Zarr "
               "file (PATH:VARIABLE), or a VTK .pvd series or .vti files; or a store written by 'tspvol build'.")
@@ -325,16 +330,22 @@ class ViewOptions(OptionGroup):
     colormap: str = _option(typer.Option(DEFAULT_COLORMAP, help="Matplotlib colour map name."), str)
     opacity: Optional[str] = _option(typer.Option(
         None, metavar="V:A,V:A,...",
-        help="Opacity control points value:alpha (alpha per unit world length), ascending in value. "
-             "Default: a ramp from 0 at the low end of the range to 4 / diagonal at the high end."), Optional[str])
+        help="Opacity control points value:alpha (alpha per voxel length), ascending in value. "
+             "Default: chosen from the data's histogram (a ramp from its 25th to its 99.5th percentile)."),
+        Optional[str])
     value_range: Optional[str] = _option(typer.Option(
-        None, "--range", metavar="LO,HI", help="Colour range (default: the data range)."), Optional[str])
+        None, "--range", metavar="LO,HI",
+        help="Colour range (default: the opacity ramp's when --opacity is left out, else the data's range)."),
+        Optional[str])
     scale: Scale = _option(typer.Option(Scale.linear, help="Colour scale."), Scale)
-    step: float = _option(typer.Option(DEFAULT_STEP, help="Sample step along rays, in world units."), float)
+    step: float = _option(typer.Option(
+        DEFAULT_STEP, help="Sample step along rays, in voxel lengths (the smallest voxel spacing)."), float)
     shading: bool = _option(typer.Option(
         False, "--shading/--no-shading", help="Gradient Blinn-Phong shading with a head light."), bool)
     background: str = _option(typer.Option(
         "0,0,0", metavar="R,G,B", help="Background colour, components in [0, 1]."), str)
+    mode: Mode = _option(typer.Option(
+        Mode.composite, help="composite (front-to-back compositing) or mip (maximum intensity projection)."), Mode)
 
     def settings(self):
         """The settings these options describe, checked now (before any slow work); the camera
@@ -346,7 +357,7 @@ class ViewOptions(OptionGroup):
         background = parse_numbers(self.background, 3, "'--background'", "1,1,1")
         tf = tspvol.TransferFunction(self.colormap, points, range=lo_hi, scale=self.scale.value)
         return tspvol.RenderSettings(self.width, self.height, None, tf, step=self.step, shading=self.shading,
-                                     background=background)
+                                     background=background, mode=self.mode.value)
 
     def camera(self, tree):
         import tspvol

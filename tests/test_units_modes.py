@@ -1,0 +1,207 @@
+"""Units, maximum intensity projection and the default transfer function, from DESIGN.md's
+"Units", "Modes" and "Public surface": a field in metres renders as on a unit grid, MIP at
+tolerance 0 equals the reference MIP and numpy's maximum along axis-aligned rays, and the
+default transfer function shows structure on the built-in sets and a heavy-tailed field."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from render_helpers import tspvol  # noqa: I001
+from render_helpers import assert_not_blank, build, max_diff, opacity_ramp, smooth_series
+
+TOL = 1e-5
+
+
+# --------------------------------------------------------------------------- units
+@pytest.fixture(scope="module")
+def field():
+    return smooth_series(3, 19, 23, 29, seed=11)
+
+
+@pytest.mark.parametrize("fov", [None, 35.0])
+@pytest.mark.parametrize("shading", [False, True])
+@pytest.mark.parametrize("explicit_tf", [False, True])
+def test_metres_render_like_a_unit_grid(field, fov, shading, explicit_tf):
+    """The same voxels on a unit grid and with spacing 0.0016 m (a 0.1 m box, as in an
+    OpenFOAM case): steps are in voxel lengths and opacity per voxel length, so the images are
+    the same, for the TSP renderer and the reference alike."""
+    unit = build(field, brick=8)
+    metres = build(field, brick=8, spacing=(0.0016,) * 3, origin=(0.05, -0.02, 1.3))
+    lo, hi = unit.value_range
+    tf = tspvol.TransferFunction("magma", opacity_ramp(lo, hi, 0.01, 0.2)) if explicit_tf else None
+    frames = []
+    for tree in (unit, metres):
+        camera = tspvol.Camera.orbit(tree, 40, 25, fov=fov)
+        r = tspvol.Renderer(tree, 41, 33, camera=camera, transfer_function=tf, shading=shading)
+        frames.append((r.render(1), r.render_reference(1)))
+    (a, a_ref), (b, b_ref) = frames
+    assert_not_blank(a)
+    assert max_diff(a, b) <= TOL
+    assert max_diff(a_ref, b_ref) <= TOL
+    assert max_diff(b, b_ref) <= TOL
+    assert a.stats["samples"] == b.stats["samples"] > 0
+
+
+def test_anisotropic_step_is_in_the_smallest_spacing():
+    """On a grid with spacing (0.5, 2, 1) a step of 1 voxel length is 0.5 world units: a ray
+    along z through 10 voxels (18 world units), its first sample a quarter step off a face,
+    takes 36 samples inside the box."""
+    data = np.full((1, 10, 6, 6), 1.0, dtype=np.float32)
+    tree = build(data, brick=8, spacing=(0.5, 2.0, 2.0))
+    c = np.array(tree.bounds).mean(axis=0)
+    lo, hi = tree.bounds
+    eye = (c[0], c[1], hi[2] + 3.25)  # 3.25 = 6.5 steps: no sample on a face
+    cam = tspvol.Camera(eye, tuple(c), height=1.0)
+    tf = tspvol.TransferFunction(opacity=[(0.0, 0.001)], range=(0.0, 2.0))
+    frame = tspvol.Renderer(tree, 1, 1, camera=cam, transfer_function=tf, step=1.0).render_reference(0)
+    k = np.arange(200)
+    z = eye[2] - 0.5 * k
+    assert frame.stats["samples"] == np.count_nonzero((z >= lo[2]) & (z <= hi[2])) == 36
+
+
+def test_opacity_unit_scales_like_the_closed_form():
+    """alpha per `unit` world units: a constant field seen through 1 voxel at step 1 has
+    opacity 1 - (1 - alpha)^(l / unit) per sample."""
+    data = np.full((1, 9, 9, 9), 2.0, dtype=np.float32)
+    tree = build(data, brick=8, spacing=(0.25,) * 3)
+    lo, hi = tree.bounds
+    c = np.array(tree.bounds).mean(axis=0)
+    cam = tspvol.Camera((c[0], c[1], hi[2] + 0.3), tuple(c), height=0.5)
+    for unit, exponent in ((None, 1.0), (0.25, 1.0), (1.0, 0.25), (0.125, 2.0)):
+        tf = tspvol.TransferFunction(opacity=[(0.0, 0.1)], range=(0.0, 4.0), unit=unit)
+        r = tspvol.Renderer(tree, 3, 3, camera=cam, transfer_function=tf, step=1.0)
+        f = r.render_reference(0)
+        n = f.stats["samples"] // 9
+        want = 1.0 - (1.0 - 0.1) ** (exponent * n)
+        assert np.allclose(f.image[..., 3], want, atol=1e-5), (unit, f.image[1, 1, 3], want)
+
+
+def test_bad_units_are_refused():
+    with pytest.raises(tspvol.errors.ParameterError, match="unit"):
+        tspvol.TransferFunction(opacity=[(0.0, 0.1)], unit=0.0)
+    with pytest.raises(tspvol.errors.InputTypeError):
+        tspvol.TransferFunction(opacity=[(0.0, 0.1)], unit="m")
+    with pytest.raises(tspvol.errors.ParameterError, match="step"):
+        tspvol.RenderSettings(step=1e-9)
+
+
+# --------------------------------------------------------------------------- MIP
+def test_mip_equals_numpy_maximum_along_axis_aligned_rays():
+    """Orthographic, looking down -z with pixel centres on voxel centres and samples on voxel
+    centres along z (step 1): each pixel's value is the column's maximum, its colour the colour
+    map there, its alpha 1 where the opacity function is above zero."""
+    rng = np.random.default_rng(5)
+    T, nz, ny, nx = 2, 13, 11, 17
+    data = rng.uniform(0.0, 10.0, (T, nz, ny, nx)).astype(np.float32)
+    data[:, :, :, 3] = 0.5  # a column range below the opacity's start: alpha 0 there
+    tree = build(data, brick=8)
+    eye = ((nx - 1) / 2, (ny - 1) / 2, nz + 4.0)
+    cam = tspvol.Camera(eye, ((nx - 1) / 2, (ny - 1) / 2, 0.0), height=float(ny))
+    tf = tspvol.TransferFunction("viridis", opacity=[(1.0, 0.0), (1.5, 0.3)], range=(0.0, 10.0))
+    r = tspvol.Renderer(tree, nx, ny, camera=cam, transfer_function=tf, step=1.0, mode="mip")
+    want_value = data[1].max(axis=0)[::-1, :]  # row 0 is the top: y = ny - 1
+    want_alpha = (want_value > 1.0).astype(np.float32)
+    want_rgb = tf.colors(want_value, tree.value_range) * want_alpha[..., None]
+    for frame in (r.render(1), r.render_reference(1)):
+        np.testing.assert_allclose(frame.image[..., 3], want_alpha, atol=0)
+        np.testing.assert_allclose(frame.image[..., :3], want_rgb, atol=1e-5)
+
+
+@pytest.mark.parametrize("fov", [None, 30.0])
+def test_mip_at_tolerance_zero_equals_the_reference_mip(field, fov):
+    tree = build(field, brick=8, spacing=(1.0, 0.7, 1.3))
+    lo, hi = tree.value_range
+    tf = tspvol.TransferFunction("inferno", [(lo + 0.4 * (hi - lo), 0.0), (hi, 0.2)])
+    r = tspvol.Renderer(tree, 45, 37, camera=tspvol.Camera.orbit(tree, 60, -15, fov=fov), transfer_function=tf,
+                        mode="mip")
+    for t in range(tree.steps):
+        frame, ref = r.render(t), r.render_reference(t)
+        assert_not_blank(ref)
+        assert max_diff(frame, ref) <= TOL
+        assert frame.stats["samples"] == ref.stats["samples"]
+        assert frame.stats["items_skipped"] == 0  # a maximum needs every sample
+
+
+def test_mip_reuses_images_over_time_like_a_fresh_renderer(field):
+    """At tolerances > 0 the warm renderer (reusing partial images of maxima, MEAN items as
+    their constant) gives what a cold one gives at each step."""
+    tree = build(field, brick=8)
+    settings = tspvol.RenderSettings(40, 30, tspvol.Camera.orbit(tree, 20, 30), mode="mip")
+    warm = tspvol.Renderer(tree, settings)
+    reused = 0
+    for t in range(tree.steps):
+        a = warm.render(t, 0.05, 0.2)
+        reused += a.stats["images_reused"]
+        b = tspvol.Renderer(tree, settings).render(t, 0.05, 0.2)
+        np.testing.assert_array_equal(a.image, b.image)
+    assert reused > 0
+
+
+def test_mip_of_a_constant_field_is_its_colour_wherever_rays_meet_the_box():
+    data = np.full((2, 12, 12, 12), 3.0, dtype=np.float32)
+    tree = build(data, brick=8)
+    tf = tspvol.TransferFunction("viridis", opacity=[(0.0, 0.1)], range=(0.0, 6.0))
+    r = tspvol.Renderer(tree, 30, 30, camera=tspvol.Camera.orbit(tree, 30, 20), transfer_function=tf, mode="mip")
+    mean, ref = r.render(1, 0.01, 0.01), r.render_reference(1)
+    assert mean.stats["items_mean"] > 0
+    covered = ref.image[..., 3] > 0
+    assert 0.2 < covered.mean() < 0.9
+    np.testing.assert_array_equal(mean.image[..., 3] > 0, covered)
+    np.testing.assert_allclose(mean.image[covered][:, :3], np.broadcast_to(tf.colors(np.array([3.0]), (0, 6))[0], (int(covered.sum()), 3)), atol=1e-5)
+
+
+def test_unknown_mode_is_refused():
+    with pytest.raises(tspvol.errors.ParameterError, match="mode"):
+        tspvol.RenderSettings(mode="max")
+    with pytest.raises(tspvol.errors.InputTypeError):
+        tspvol.RenderSettings(mode=1)
+
+
+# --------------------------------------------------------------------------- default transfer function
+def _lit(frame) -> float:
+    """Fraction of pixels visibly lit over black: a channel at least 0.05 (13 of 255)."""
+    return float((frame.rgb((0.0, 0.0, 0.0)).max(axis=-1) >= 0.05).mean())
+
+
+def _colours(frame) -> int:
+    """Distinct colours among the lit pixels, at 16 levels per channel."""
+    rgb = frame.rgb((0.0, 0.0, 0.0))
+    lit = rgb.max(axis=-1) >= 0.05
+    return len(np.unique((rgb[lit] * 15.999).astype(int), axis=0))
+
+
+DEFAULT_TF_SETS = {
+    "shock_wave": lambda: tspvol.datasets.shock_wave(nx=128, ny=32, nz=32, steps=4),
+    "shear_flow": lambda: tspvol.datasets.shear_flow(n=48, steps=3),
+    "delta_wing": lambda: tspvol.datasets.delta_wing(nx=40, ny=120, nz=30, steps=3),
+    # vorticity-like: heavy tailed, values 0.001 to ~1000, median 1
+    "heavy_tailed": lambda: np.random.default_rng(0).lognormal(0.0, 1.5, (2, 40, 40, 40)).astype(np.float32),
+}
+
+
+@pytest.mark.parametrize("name", DEFAULT_TF_SETS)
+def test_the_default_transfer_function_shows_structure(name):
+    tree = build(DEFAULT_TF_SETS[name](), brick=16)
+    r = tspvol.Renderer(tree, 160, 160)
+    frame = r.render(tree.steps // 2)
+    assert _lit(frame) >= 0.10, _lit(frame)
+    assert _colours(frame) >= 8, _colours(frame)
+    tf = r.transfer_function
+    (v0, a0), (v1, a1) = tf.opacity
+    assert a0 == 0.0 and 0 < a1 <= 1 and tf.range == (v0, v1)
+    lo, hi = tree.value_range
+    assert lo <= v0 < v1 <= hi
+
+
+def test_the_default_ramp_follows_the_quantiles():
+    """Opacity from the 25th to the 99.5th percentile of the finite values (numpy's quantiles
+    of the same voxels, within a histogram bin)."""
+    data = np.random.default_rng(1).gamma(2.0, 3.0, (3, 20, 24, 28)).astype(np.float32)
+    tree = build(data, brick=8)
+    tf = tspvol.TransferFunction().resolve(tree)
+    (v0, _), (v1, _) = tf.opacity
+    bin_width = (data.max() - data.min()) / 4096
+    assert abs(v0 - np.quantile(data, 0.25)) <= 2 * bin_width
+    assert abs(v1 - np.quantile(data, 0.995)) <= 2 * bin_width

@@ -197,6 +197,8 @@ class Renderer:
 
     @size.setter
     def size(self, wh: tuple[int, int]) -> None:
+        if isinstance(wh, (str, bytes)) or not hasattr(wh, "__len__") or len(wh) != 2:
+            raise InputTypeError(f"size must be (width, height), got {wh!r}")
         w, h = wh
         self._change(width=w, height=h)
 
@@ -280,5 +282,14 @@ class Renderer:
 
     def iter_time(self, steps: Iterable[int] | None = None, spatial_tol: float = 0.0, temporal_tol: float = 0.0) -> Iterator[Frame]:
         """Frames over ``steps`` (default: every step), reusing cached partial images."""
-        for t in range(self._tree.steps) if steps is None else steps:
+        if steps is None:
+            steps = range(self._tree.steps)
+        elif isinstance(steps, (str, bytes)) or not hasattr(steps, "__iter__"):
+            raise InputTypeError(f"steps must be an iterable of step numbers or None, got {steps!r}")
+        _tolerance(spatial_tol, "spatial_tol")
+        _tolerance(temporal_tol, "temporal_tol")
+        return self._frames(steps, spatial_tol, temporal_tol)
+
+    def _frames(self, steps, spatial_tol, temporal_tol) -> Iterator[Frame]:
+        for t in steps:
             yield self.render(t, spatial_tol, temporal_tol)

@@ -2,38 +2,19 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import numbers
 import os
-import shutil
 import time
 from typing import Any
 
 import numpy as np
 
 from . import _core
-from .errors import InputTypeError, ParameterError, ShapeError, StoreError, StoreNotFoundError
+from .errors import InputTypeError, ParameterError, ShapeError
 
 __all__ = ["Tree", "build", "open"]
-
-
-def _as_series(data: Any) -> np.ndarray:
-    """The input as a C-contiguous float32 ``(T, nz, ny, nx)`` array, or a typed error."""
-    if isinstance(data, (str, bytes)):
-        raise InputTypeError("data must be a (T, nz, ny, nx) array; to read files use a reader")
-    try:
-        array = np.asarray(data)
-    except Exception as exc:  # an object numpy cannot turn into an array
-        raise InputTypeError(f"data must be array-like, got {type(data).__name__}: {exc}") from None
-    if array.dtype.kind not in "iuf":
-        raise InputTypeError(
-            f"data must hold integers or floats, got dtype {array.dtype}; convert it first"
-        )
-    if array.ndim != 4:
-        raise ShapeError(f"data must be 4-D (T, nz, ny, nx), got {array.ndim}-D with shape {array.shape}")
-    if 0 in array.shape:
-        raise ShapeError(f"data has an empty axis: shape {array.shape} (T, nz, ny, nx)")
-    return _float32(array)
 
 
 def _float32(array) -> np.ndarray:
@@ -53,13 +34,16 @@ def _vector3(value: Any, what: str) -> tuple[float, float, float]:
     return v  # type: ignore[return-value]
 
 
-def _progress_bar(enabled: bool, description: str):
-    """A tqdm bar fed by the core's (done, total) callback; None when disabled."""
+@contextlib.contextmanager
+def _progress_bar(enabled: bool, description: str, unit: str):
+    """A tqdm bar fed by (done, total) calls, from Python or from the core; yields None when
+    disabled."""
     if not enabled:
-        return None, None
+        yield None
+        return
     from tqdm.auto import tqdm
 
-    bar = tqdm(total=0, desc=description, unit="brick", leave=False)
+    bar = tqdm(total=0, desc=description, unit=unit, leave=False)
 
     def update(done: int, total: int) -> None:
         if bar.total != total:
@@ -67,7 +51,10 @@ def _progress_bar(enabled: bool, description: str):
         bar.n = done
         bar.refresh()
 
-    return bar, update
+    try:
+        yield update
+    finally:
+        bar.close()
 
 
 class Tree:
@@ -77,11 +64,10 @@ class Tree:
     Made by :func:`build`; rendered with :class:`tspvol.Renderer`.
     """
 
-    def __init__(self, core: _core.CoreTree, path: str | None = None, metadata: dict | None = None, array: np.ndarray | None = None):
+    def __init__(self, core: _core.CoreTree, path: str | None = None, metadata: dict | None = None):
         self._core = core
         self._path = path
         self._metadata = metadata or {}
-        self._array = array
 
     @property
     def path(self) -> str | None:
@@ -105,24 +91,34 @@ class Tree:
 
     def to_dask(self):
         """The series as a lazy ``(T, nz, ny, nx)`` float32 dask array, one block per brick and
-        step (from the store's bricks, or the in-memory array)."""
+        step, each read through the tree's bricks when computed (from the store's chunks, or
+        the bricks held in memory)."""
         import dask.array as da
 
-        if self._path is None:
-            source = self._array if self._array is not None else np.stack([self.read_step(t) for t in range(self.steps)])
-            return da.from_array(source, chunks=(1,) + (self.brick,) * 3)
-        import zarr
+        layout = self._core.brick_layout()
+        T, nz, ny, nx = self.shape
+        # The leaves tile the grid on a lattice: their low corners give the block edges.
+        edges = [np.unique(np.r_[layout[f"{a}0"], n]) for a, n in (("z", nz), ("y", ny), ("x", nx))]
+        leaf_at = {
+            tuple(int(np.searchsorted(e, layout[f"{a}0"][leaf])) for e, a in zip(edges, "zyx")): leaf
+            for leaf in range(len(layout["x0"]))
+        }
+        own = {
+            leaf: tuple(
+                slice(int(layout[f"o{a}"][leaf]), int(layout[f"o{a}"][leaf] + layout[f"{a}1"][leaf] - layout[f"{a}0"][leaf]))
+                for a in "zyx"
+            )
+            for leaf in leaf_at.values()
+        }
+        core = self._core
 
-        bricks = da.from_zarr(zarr.open_array(os.path.join(self._path, "bricks"), mode="r"))
-        nodes = self.nodes()
-        leaves = np.flatnonzero(nodes["leaf"])
-        b = self.brick
-        blocks: dict[tuple[int, int, int], Any] = {}
-        for leaf, n in enumerate(leaves):
-            x0, x1, y0, y1, z0, z1 = (int(nodes[k][n]) for k in ("x0", "x1", "y0", "y1", "z0", "z1"))
-            blocks[(z0 // b, y0 // b, x0 // b)] = bricks[leaf, :, 1:1 + z1 - z0, 1:1 + y1 - y0, 1:1 + x1 - x0]
-        kz, ky, kx = (max(k[i] for k in blocks) + 1 for i in range(3))
-        return da.block([[[blocks[(z, y, x)] for x in range(kx)] for y in range(ky)] for z in range(kz)])
+        def block(block_info=None):
+            t, *at = block_info[None]["chunk-location"]
+            leaf = leaf_at[tuple(at)]
+            return core.read_brick(leaf, t)[own[leaf]][np.newaxis]
+
+        chunks = ((1,) * T, *(tuple(np.diff(e).tolist()) for e in edges))
+        return da.map_blocks(block, chunks=chunks, dtype=np.float32, meta=np.empty((0, 0, 0, 0), np.float32))
 
     @property
     def shape(self) -> tuple[int, int, int, int]:
@@ -255,9 +251,13 @@ def build(
     variation). ``spacing`` and ``origin`` place voxel (i, j, k) at ``origin + (i, j, k) *
     spacing`` in world units (a reader's own spacing and origin are used when not given).
 
-    With ``path``, the tree and its bricks are written to a store there (Zarr v3; see
-    ``docs/store.md``), reading the input one step at a time; the store appears at ``path``
-    only once complete, and a failed build leaves nothing behind.
+    The input is read one step at a time (an array or memory map step by step, a reader
+    through ``read_step``) and cut into the leaves' padded bricks. With ``path`` None the tree
+    keeps those bricks in memory: they are its only copy of the voxels (about 1.3 times the
+    float32 data at ``brick=32``), so the input may be dropped once the tree is built. With
+    ``path``, the tree and its bricks are written to a store there (Zarr v3; see
+    ``docs/store.md``); the store appears at ``path`` only once complete, and a failed build
+    leaves nothing behind.
     """
     if isinstance(brick, bool) or not isinstance(brick, numbers.Integral):
         raise InputTypeError(f"brick must be an integer, got {brick!r}")
@@ -272,18 +272,39 @@ def build(
         origin = origin if origin is not None else getattr(data, "origin", None)
     spacing = (1.0, 1.0, 1.0) if spacing is None else _vector3(spacing, "spacing")
     origin = (0.0, 0.0, 0.0) if origin is None else _vector3(origin, "origin")
-    if path is not None:
-        return _build_store(data, os.path.normpath(os.fspath(path)), brick, metric, spacing, origin, progress)
-    if _is_reader(data):
-        data = np.stack([np.asarray(data.read_step(t)) for t in range(data.shape[0])])
-    series = _as_series(data)
-    bar, update = _progress_bar(progress, "building TSP tree")
+    reader, shape = _series_shape(data)
+    target = None if path is None else os.path.normpath(os.fspath(path))
+    # The core checks the target, writes a store atomically (docs/store.md) or keeps the
+    # bricks in memory; this side reads the input one step at a time.
+    writer = _core.CoreTreeWriter(target, shape, int(brick), metric, spacing, origin)
     try:
-        core = _core.CoreTree.build(series, int(brick), metric, spacing, origin, update)
-    finally:
-        if bar is not None:
-            bar.close()
-    return Tree(core, array=series)
+        with _progress_bar(progress, "cutting bricks" if target is None else "writing store", "step") as update:
+            for t in range(shape[0]):
+                writer.write_step(t, _float32(reader.read_step(t)))
+                if update is not None:
+                    update(t + 1, shape[0])
+        attributes = {} if target is None else _attributes(reader, data)
+        with _progress_bar(progress, "building TSP tree" if target is None else "computing statistics", "brick") as update:
+            core, meta = writer.finish(json.dumps(attributes), update)
+    except BaseException:
+        # Ctrl-C, a bad step, a full disk: nothing half-written stays behind.
+        writer.abort()
+        raise
+    return Tree(core, path=target, metadata=None if target is None else json.loads(meta))
+
+
+def _attributes(reader, data) -> dict:
+    """What a store records about its input, beside the format's own fields."""
+    attributes = {
+        "dtype": str(np.dtype(getattr(reader, "dtype", np.float32))),
+        "source": getattr(reader, "description", type(data).__name__),
+        "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "tspvol_version": _version(),
+    }
+    times = getattr(reader, "times", None)
+    if times is not None:
+        attributes["times"] = [float(v) for v in np.asarray(times)]
+    return attributes
 
 
 class _ArraySteps:
@@ -307,7 +328,10 @@ def _series_shape(data: Any) -> tuple[Any, tuple[int, int, int, int]]:
         if isinstance(data, (str, bytes)):
             raise InputTypeError("data must be a (T, nz, ny, nx) array or a reader; to read files use tspvol.readers.open_reader")
         if not hasattr(data, "shape") or not hasattr(data, "dtype"):
-            data = np.asarray(data)
+            try:
+                data = np.asarray(data)
+            except Exception as exc:  # an object numpy cannot turn into an array
+                raise InputTypeError(f"data must be array-like, got {type(data).__name__}: {exc}") from None
         if np.dtype(data.dtype).kind not in "iuf":
             raise InputTypeError(f"data must hold integers or floats, got dtype {data.dtype}; convert it first")
         data = _ArraySteps(data)
@@ -319,92 +343,11 @@ def _series_shape(data: Any) -> tuple[Any, tuple[int, int, int, int]]:
     return data, shape  # type: ignore[return-value]
 
 
-def _is_store(path: str) -> bool:
-    try:
-        with builtins_open(os.path.join(path, "zarr.json")) as f:
-            return "tspvol" in json.load(f).get("attributes", {})
-    except (OSError, ValueError):
-        return False
-
-
-def _build_store(data, path, brick, metric, spacing, origin, progress) -> Tree:
-    reader, shape = _series_shape(data)
-    if os.path.exists(path) and not _is_store(path) and (not os.path.isdir(path) or os.listdir(path)):
-        raise ParameterError(f"{path!r} exists and is not a tspvol store; not overwriting it")
-    parent = os.path.dirname(os.path.abspath(path))
-    if not os.path.isdir(parent):
-        raise StoreNotFoundError(f"cannot write {path!r}: the folder {parent!r} does not exist")
-    # Builds killed earlier (kill -9) leave their partial folders; they are never valid stores.
-    # A partial folder of a build that is still running is left alone.
-    base = os.path.basename(os.path.abspath(path))
-    for name in os.listdir(parent):
-        if name.startswith(base + ".partial-") and not _process_alive(name.rsplit("-", 1)[-1]):
-            shutil.rmtree(os.path.join(parent, name), ignore_errors=True)
-    partial = os.path.join(parent, f"{base}.partial-{os.getpid()}")
-    bar, update = _progress_bar(progress, "writing store")
-    if bar is not None:
-        bar.unit = "step"
-    try:
-        writer = _core.CoreStoreWriter(partial, shape, int(brick), metric, spacing, origin)
-        for t in range(shape[0]):
-            step = _float32(reader.read_step(t))
-            writer.write_step(t, step)
-            if update is not None:
-                update(t + 1, shape[0])
-        if bar is not None:
-            bar.close()
-        bar, update = _progress_bar(progress, "computing statistics")
-        attributes = {
-            "dtype": str(np.dtype(getattr(reader, "dtype", np.float32))),
-            "source": getattr(reader, "description", type(data).__name__),
-            "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-            "tspvol_version": _version(),
-        }
-        times = getattr(reader, "times", None)
-        if times is not None:
-            attributes["times"] = [float(v) for v in np.asarray(times)]
-        writer.finish(json.dumps(attributes), update)
-        # Opened (and so checked) before it replaces anything at the target path.
-        _core.CoreTree.open(partial)
-        _replace(partial, path)
-    except BaseException:
-        # Ctrl-C, a bad step, a full disk: nothing half-written stays behind.
-        shutil.rmtree(partial, ignore_errors=True)
-        raise
-    finally:
-        if bar is not None:
-            bar.close()
-    return open(path)
-
-
-def _process_alive(pid: str) -> bool:
-    try:
-        os.kill(int(pid), 0)
-    except (ValueError, ProcessLookupError):
-        return False
-    except PermissionError:
-        return True
-    return int(pid) != 0
-
-
-def _replace(partial: str, path: str) -> None:
-    """Moves the finished store into place; an old store there is removed only afterwards."""
-    old = None
-    if os.path.exists(path):
-        old = f"{path}.old-{os.getpid()}"
-        os.rename(path, old)
-    os.rename(partial, path)
-    if old is not None:
-        shutil.rmtree(old, ignore_errors=True)
-
-
 def _version() -> str:
     from . import __version__
 
     return __version__
 
-
-builtins_open = open
 
 
 def open(path: str | os.PathLike) -> Tree:  # noqa: A001 - the public name DESIGN.md fixes

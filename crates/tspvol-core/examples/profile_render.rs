@@ -30,7 +30,8 @@ fn main() {
         data.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| (a.min(v as f64), b.max(v as f64)));
     let diagonal = dims.iter().map(|&n| ((n - 1) * (n - 1)) as f64).sum::<f64>().sqrt();
     let series = Arc::new(MemorySeries::new(Grid::new(dims, [1.0; 3], [0.0; 3]).unwrap(), 1, data).unwrap());
-    let tree = Arc::new(build(series.as_ref(), BuildOptions { brick, metric: Metric::Range }, &|_, _| {}).unwrap());
+    let (tree, _) = build(series.as_ref(), BuildOptions { brick, metric: Metric::Range }, &|_, _| {}).unwrap();
+    let tree = Arc::new(tree);
     let settings = RenderSettings {
         width: 512,
         height: 512,
@@ -45,7 +46,8 @@ fn main() {
         shading: shading.then(Shading::default),
         termination: 0.999999,
     };
-    let bricks = Arc::new(tspvol_core::brick::StepBricks(series.clone()));
+    // Cut on demand from the series: the bricks the cache holds are its only other copy.
+    let bricks = Arc::new(tspvol_core::brick::StepBricks::new(series.clone(), tree.octree.layout()).unwrap());
     let mut renderer = Renderer::new(tree.clone(), bricks, settings.clone(), 1 << 30, None).unwrap();
     // The first frame pages the bricks in; it is not counted.
     renderer.render(0, 0.0, 0.0).unwrap();

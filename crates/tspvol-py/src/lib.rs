@@ -5,16 +5,16 @@ mod errors;
 
 use std::sync::Arc;
 
-use numpy::{IntoPyArray, PyArrayMethods, PyReadonlyArray2, PyReadonlyArray3, PyReadonlyArray4, PyUntypedArrayMethods};
+use numpy::{IntoPyArray, PyArrayMethods, PyReadonlyArray2, PyReadonlyArrayDyn, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
-use tspvol_core::brick::store::{self, StoreWriter};
-use tspvol_core::brick::{BrickSource, StepBricks};
+use tspvol_core::brick::{BrickSource, Layout};
 use tspvol_core::render::{Camera, Frame, Projection, RenderSettings, Renderer, Scale, Shading, TransferFunction};
-use tspvol_core::tsp::build::{build, BuildOptions};
+use tspvol_core::store::{self, StoreWriter};
+use tspvol_core::tsp::build::{BuildOptions, MemoryWriter};
 use tspvol_core::tsp::{Metric, Tree, ViewOrder};
-use tspvol_core::volume::{Grid, MemorySeries};
+use tspvol_core::volume::Grid;
 
 use errors::to_py;
 
@@ -25,47 +25,22 @@ struct CoreTree {
     source: Arc<dyn BrickSource>,
 }
 
-fn progress_every(total: usize) -> usize {
-    (total / 200).max(1)
+/// The core's (done, total) progress calls, forwarded to a Python callable about 200 times
+/// per pass.
+fn progress_callback(callback: Option<Py<PyAny>>) -> impl Fn(usize, usize) + Sync {
+    move |done: usize, total: usize| {
+        if let Some(cb) = &callback {
+            if done % (total / 200).max(1) == 0 || done == total {
+                Python::attach(|py| {
+                    let _ = cb.call1(py, (done, total));
+                });
+            }
+        }
+    }
 }
 
 #[pymethods]
 impl CoreTree {
-    /// Builds a tree from a C-contiguous float32 array of shape (T, nz, ny, nx).
-    #[staticmethod]
-    #[pyo3(signature = (data, brick, metric, spacing, origin, progress=None))]
-    fn build(
-        py: Python<'_>,
-        data: PyReadonlyArray4<'_, f32>,
-        brick: usize,
-        metric: &str,
-        spacing: [f64; 3],
-        origin: [f64; 3],
-        progress: Option<Py<PyAny>>,
-    ) -> PyResult<CoreTree> {
-        let shape = data.shape().to_vec();
-        let metric = Metric::parse(metric).map_err(to_py)?;
-        let grid = Grid::new([shape[3], shape[2], shape[1]], spacing, origin).map_err(to_py)?;
-        let values = data.as_slice().map_err(|e| pyo3::exceptions::PyValueError::new_err(e.to_string()))?;
-        let (tree, series) = py
-            .detach(|| -> tspvol_core::Result<_> {
-                let series = MemorySeries::new(grid, shape[0], values.to_vec())?;
-                let report = |done: usize, total: usize| {
-                    if let Some(cb) = &progress {
-                        if done % progress_every(total) == 0 || done == total {
-                            Python::attach(|py| {
-                                let _ = cb.call1(py, (done, total));
-                            });
-                        }
-                    }
-                };
-                let tree = build(&series, BuildOptions { brick, metric }, &report)?;
-                Ok((tree, series))
-            })
-            .map_err(to_py)?;
-        Ok(CoreTree { tree: Arc::new(tree), source: Arc::new(StepBricks(Arc::new(series))) })
-    }
-
     /// Opens a store; returns the tree and the store's metadata as JSON text.
     #[staticmethod]
     fn open(py: Python<'_>, path: std::path::PathBuf) -> PyResult<(CoreTree, String)> {
@@ -76,18 +51,35 @@ impl CoreTree {
     /// The voxels of step t, (nz, ny, nx) float32, read through the tree's brick source.
     fn read_step<'py>(&self, py: Python<'py>, t: i64) -> PyResult<Bound<'py, PyAny>> {
         let step = tspvol_core::tsp::traverse::check_step(&self.tree, t).map_err(to_py)?;
-        let whole = py.detach(|| self.source.whole_step(&self.tree.octree, step)).map_err(to_py)?;
+        let values = py.detach(|| self.source.step(step)).map_err(to_py)?;
         let [nx, ny, nz] = self.tree.grid.dims;
-        let [px, py_, _] = whole.dims;
-        let g = tspvol_core::brick::GHOST_LO;
-        let mut out = Vec::with_capacity(nx * ny * nz);
-        for z in 0..nz {
-            for y in 0..ny {
-                let row = ((z + g) * py_ + y + g) * px + g;
-                out.extend_from_slice(&whole.data[row..row + nx]);
-            }
+        Ok(values.into_pyarray(py).reshape([nz, ny, nx])?.into_any())
+    }
+
+    /// The padded brick of leaf `leaf` at step t, (z, y, x) float32, laid out as
+    /// `brick_layout` says.
+    fn read_brick<'py>(&self, py: Python<'py>, leaf: i64, t: i64) -> PyResult<Bound<'py, PyAny>> {
+        let step = tspvol_core::tsp::traverse::check_step(&self.tree, t).map_err(to_py)?;
+        let leaf = usize::try_from(leaf)
+            .map_err(|_| to_py(tspvol_core::Error::parameter("leaf", format!("must be >= 0, got {leaf}"))))?;
+        self.source.layout().leaf(leaf).map_err(to_py)?;
+        let (brick, _) = py.detach(|| self.source.brick(leaf, step)).map_err(to_py)?;
+        let [px, py_, pz] = brick.dims;
+        Ok(brick.data.into_pyarray(py).reshape([pz, py_, px])?.into_any())
+    }
+
+    /// Where each leaf's brick sits, one row per leaf: its own voxels `x0, x1, y0, y1, z0, z1`
+    /// (end exclusive) and `ox, oy, oz`, the index of its first own voxel inside the brick.
+    fn brick_layout<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let layout = self.source.layout();
+        let d = PyDict::new(py);
+        let col = |f: &dyn Fn(&tspvol_core::brick::LeafBox) -> i64| layout.leaves.iter().map(f).collect::<Vec<i64>>();
+        for (name, axis) in [("x", 0), ("y", 1), ("z", 2)] {
+            d.set_item(format!("{name}0"), col(&|b| b.lo[axis] as i64).into_pyarray(py))?;
+            d.set_item(format!("{name}1"), col(&|b| b.hi[axis] as i64).into_pyarray(py))?;
+            d.set_item(format!("o{name}"), col(&|_| Layout::OWN_OFFSET[axis] as i64).into_pyarray(py))?;
         }
-        Ok(out.into_pyarray(py).reshape([nz, ny, nx])?.into_any())
+        Ok(d)
     }
 
     /// (T, nz, ny, nx)
@@ -205,18 +197,36 @@ impl CoreTree {
     }
 }
 
-/// Writes a store step by step; `finish` computes the statistics and returns the tree.
+/// A build in progress: its bricks go to memory or to a store.
+enum Writer {
+    Memory(MemoryWriter),
+    Store(StoreWriter),
+}
+
+/// Builds a tree step by step, into memory (`path` None) or into a store at `path` (written
+/// atomically: see `docs/store.md`); `finish` computes the statistics and returns the tree.
 #[pyclass(module = "tspvol._core")]
-struct CoreStoreWriter {
-    writer: Option<StoreWriter>,
+struct CoreTreeWriter {
+    writer: Option<Writer>,
+}
+
+impl CoreTreeWriter {
+    fn writer(&mut self) -> PyResult<&mut Writer> {
+        self.writer.as_mut().ok_or_else(finished)
+    }
+}
+
+fn finished() -> PyErr {
+    to_py(tspvol_core::Error::parameter("tree writer", "the build is finished or aborted; start another"))
 }
 
 #[pymethods]
-impl CoreStoreWriter {
+impl CoreTreeWriter {
     /// `shape` is (T, nz, ny, nx).
     #[new]
     fn new(
-        path: std::path::PathBuf,
+        py: Python<'_>,
+        path: Option<std::path::PathBuf>,
         shape: (usize, usize, usize, usize),
         brick: usize,
         metric: &str,
@@ -225,47 +235,66 @@ impl CoreStoreWriter {
     ) -> PyResult<Self> {
         let metric = Metric::parse(metric).map_err(to_py)?;
         let grid = Grid::new([shape.3, shape.2, shape.1], spacing, origin).map_err(to_py)?;
-        let writer = StoreWriter::create(&path, grid, shape.0, BuildOptions { brick, metric }).map_err(to_py)?;
-        Ok(CoreStoreWriter { writer: Some(writer) })
+        let options = BuildOptions { brick, metric };
+        let writer = py
+            .detach(|| match path {
+                None => MemoryWriter::new(grid, shape.0, options).map(Writer::Memory),
+                Some(path) => StoreWriter::create(&path, grid, shape.0, options).map(Writer::Store),
+            })
+            .map_err(to_py)?;
+        Ok(CoreTreeWriter { writer: Some(writer) })
     }
 
     /// Writes step t from a C-contiguous float32 (nz, ny, nx) array.
-    fn write_step(&mut self, py: Python<'_>, t: usize, values: PyReadonlyArray3<'_, f32>) -> PyResult<()> {
-        let writer =
-            self.writer.as_mut().ok_or_else(|| pyo3::exceptions::PyRuntimeError::new_err("the store is finished"))?;
+    fn write_step(&mut self, py: Python<'_>, t: usize, values: PyReadonlyArrayDyn<'_, f32>) -> PyResult<()> {
+        let writer = self.writer()?;
         let shape = values.shape();
-        let [nx, ny, nz] = writer.grid().dims;
+        let [nx, ny, nz] = match writer {
+            Writer::Memory(w) => w.grid().dims,
+            Writer::Store(w) => w.grid().dims,
+        };
         if shape != [nz, ny, nx] {
             return Err(to_py(tspvol_core::Error::Shape(format!(
                 "step {t} has shape {shape:?}, the series has (nz, ny, nx) = ({nz}, {ny}, {nx})"
             ))));
         }
-        let data = values.as_slice().map_err(|e| pyo3::exceptions::PyValueError::new_err(e.to_string()))?;
-        py.detach(|| writer.write_step(t, data)).map_err(to_py)
+        let data = values.as_slice().map_err(|e| {
+            to_py(tspvol_core::Error::parameter("step", format!("{t} is not a C-contiguous float32 array: {e}")))
+        })?;
+        py.detach(|| match writer {
+            Writer::Memory(w) => w.write_step(t, data),
+            Writer::Store(w) => w.write_step(t, data),
+        })
+        .map_err(to_py)
     }
 
-    /// Computes the statistics, writes the tables and the metadata (JSON object text merged in).
+    /// Computes the statistics; a store also gets its tables and its metadata (the JSON object
+    /// text `attributes` merged in) and moves into place. Returns the tree and the store's
+    /// metadata as JSON text (`{}` in memory).
     #[pyo3(signature = (attributes, progress=None))]
-    fn finish(&mut self, py: Python<'_>, attributes: &str, progress: Option<Py<PyAny>>) -> PyResult<CoreTree> {
-        let writer =
-            self.writer.take().ok_or_else(|| pyo3::exceptions::PyRuntimeError::new_err("the store is finished"))?;
-        let attributes: serde_json::Value =
-            serde_json::from_str(attributes).map_err(|e| pyo3::exceptions::PyValueError::new_err(e.to_string()))?;
-        let (tree, source) = py
-            .detach(|| {
-                let report = |done: usize, total: usize| {
-                    if let Some(cb) = &progress {
-                        if done % progress_every(total) == 0 || done == total {
-                            Python::attach(|py| {
-                                let _ = cb.call1(py, (done, total));
-                            });
-                        }
-                    }
-                };
-                writer.finish(attributes, &report)
+    fn finish(
+        &mut self,
+        py: Python<'_>,
+        attributes: &str,
+        progress: Option<Py<PyAny>>,
+    ) -> PyResult<(CoreTree, String)> {
+        let writer = self.writer.take().ok_or_else(finished)?;
+        let attributes: serde_json::Value = serde_json::from_str(attributes)
+            .map_err(|e| to_py(tspvol_core::Error::parameter("store attributes", e.to_string())))?;
+        let report = progress_callback(progress);
+        let (tree, source, meta): (_, Arc<dyn BrickSource>, _) = py
+            .detach(|| match writer {
+                Writer::Memory(w) => w.finish(&report).map(|(t, b)| (t, Arc::new(b) as _, serde_json::json!({}))),
+                Writer::Store(w) => w.finish(attributes, &report).map(|(t, s, m)| (t, Arc::new(s) as _, m)),
             })
             .map_err(to_py)?;
-        Ok(CoreTree { tree: Arc::new(tree), source: Arc::new(source) })
+        Ok((CoreTree { tree: Arc::new(tree), source }, meta.to_string()))
+    }
+
+    /// Drops the build: its bricks (and a store's partial folder) are removed.
+    fn abort(&mut self, py: Python<'_>) {
+        let writer = self.writer.take();
+        py.detach(|| drop(writer));
     }
 }
 
@@ -443,7 +472,7 @@ impl CoreRenderer {
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<CoreTree>()?;
     m.add_class::<CoreRenderer>()?;
-    m.add_class::<CoreStoreWriter>()?;
+    m.add_class::<CoreTreeWriter>()?;
     m.add("DEFAULT_MEMORY_BUDGET", tspvol_core::render::renderer::DEFAULT_MEMORY_BUDGET)?;
     m.add("DEFAULT_TERMINATION", tspvol_core::render::renderer::DEFAULT_TERMINATION)?;
     Ok(())

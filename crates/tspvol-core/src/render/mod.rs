@@ -1,8 +1,11 @@
 //! Rendering: camera and rays, transfer function, the brick ray caster, partial images and their
-//! compositing, the reference renderer and the renderer that ties them to the tree.
+//! compositing, the reference renderer, the renderer that ties them to the tree, its cache of
+//! bricks and partial images and its read-ahead.
 
 pub mod camera;
 pub mod composite;
+mod image_cache;
+mod prefetch;
 pub mod raycast;
 pub mod reference;
 pub mod renderer;

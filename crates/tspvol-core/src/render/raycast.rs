@@ -313,7 +313,7 @@ mod tests {
     fn four_lanes_equal_the_scalar_march() {
         use crate::render::transfer::{Scale, TransferFunction};
         let (lo, hi) = ([8usize, 8, 8], [24usize, 24, 24]);
-        let (base, padded) = crate::brick::Brick::padded(lo, hi);
+        let (base, padded) = crate::brick::LeafBox { lo, hi }.padded();
         let data: Vec<f32> = (0..padded.iter().product::<usize>())
             .map(|i| 1.0 + ((i as f32 * 0.618).fract() * 2.0) * ((i / 97) % 3) as f32)
             .collect();

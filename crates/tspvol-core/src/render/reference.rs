@@ -17,7 +17,7 @@ pub struct ReferenceImage {
     pub samples: u64,
 }
 
-/// Ray marches `whole`, the padded grid at one step (`BrickSource::whole_step`).
+/// Ray marches `whole`, the padded grid at one step (`Brick::whole`).
 #[allow(clippy::too_many_arguments)]
 pub fn render_reference(
     grid: &Grid,

@@ -2,24 +2,24 @@
 //! its screen footprint (or found in the cache), and the partial images are composited front to
 //! back. Bricks and partial images share one byte-budgeted LRU cache.
 
-use std::collections::hash_map::DefaultHasher;
-use std::hash::{Hash, Hasher};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
 use rayon::prelude::*;
 
-use super::camera::{Camera, Projection, View};
+use super::camera::{Camera, View};
 use super::composite::{composite, straight_alpha, PartialImage};
+use super::image_cache::{lock, CacheKey, Cached, SharedCache};
+use super::prefetch::{PrefetchJob, Prefetcher};
 use super::raycast::{constant_run, March, OwnedBox};
 use super::reference::render_reference;
 use super::transfer::{Classifier, Shading, TransferFunction};
-use crate::brick::cache::{ByteLru, Weigh};
+use crate::brick::cache::ByteLru;
 use crate::brick::{Brick, BrickSource};
 use crate::error::{Error, Result};
 use crate::tsp::traverse::{check_step, check_tolerance};
-use crate::tsp::{Item, Kind, Tree, ViewOrder};
+use crate::tsp::{Item, Kind, Tree};
 
 /// Every setting that changes pixels, validated together in `Renderer::new` and `set_settings`.
 #[derive(Clone, Debug, PartialEq)]
@@ -37,65 +37,6 @@ pub struct RenderSettings {
 
 pub const DEFAULT_MEMORY_BUDGET: usize = 512 << 20;
 pub const DEFAULT_TERMINATION: f64 = 0.999999;
-
-impl RenderSettings {
-    /// A hash of every field, so that cached images are only reused under equal settings.
-    fn key(&self) -> u64 {
-        let mut h = DefaultHasher::new();
-        (self.width, self.height).hash(&mut h);
-        let c = &self.camera;
-        for v in c.position.iter().chain(&c.look_at).chain(&c.up) {
-            v.to_bits().hash(&mut h);
-        }
-        match c.projection {
-            Projection::Orthographic { height } => (0u8, height.map(f64::to_bits)).hash(&mut h),
-            Projection::Perspective { fov } => (1u8, fov.to_bits()).hash(&mut h),
-        }
-        let t = &self.transfer;
-        for c in t.colors.iter().flatten() {
-            c.to_bits().hash(&mut h);
-        }
-        t.range.map(|r| r.map(f64::to_bits)).hash(&mut h);
-        t.scale.hash(&mut h);
-        for p in t.opacity.iter().flatten() {
-            p.to_bits().hash(&mut h);
-        }
-        self.step.to_bits().hash(&mut h);
-        self.shading.map(|s| [s.ambient, s.diffuse, s.specular, s.shininess].map(f32::to_bits)).hash(&mut h);
-        self.termination.to_bits().hash(&mut h);
-        h.finish()
-    }
-}
-
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-enum CacheKey {
-    Brick {
-        leaf: u32,
-        step: u32,
-    },
-    /// (node, DATA, a) stores b = a: a DATA image depends on step a only.
-    Image {
-        settings: u64,
-        node: u32,
-        kind: Kind,
-        a: u32,
-        b: u32,
-    },
-}
-
-enum Cached {
-    Brick(Brick),
-    Image(PartialImage),
-}
-
-impl Weigh for Cached {
-    fn bytes(&self) -> usize {
-        match self {
-            Cached::Brick(b) => b.bytes(),
-            Cached::Image(i) => i.bytes(),
-        }
-    }
-}
 
 /// Statistics of one frame.
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -139,87 +80,9 @@ pub struct Renderer {
     source: Arc<dyn BrickSource>,
     settings: RenderSettings,
     prepared: Prepared,
-    cache: Arc<Mutex<ByteLru<CacheKey, Cached>>>,
+    cache: SharedCache,
     pool: Option<rayon::ThreadPool>,
     prefetcher: Option<Prefetcher>,
-}
-
-type SharedCache = Arc<Mutex<ByteLru<CacheKey, Cached>>>;
-
-fn lock(cache: &Mutex<ByteLru<CacheKey, Cached>>) -> std::sync::MutexGuard<'_, ByteLru<CacheKey, Cached>> {
-    // A panic while holding the lock leaves a consistent cache (every operation completes its
-    // accounting before returning), so a poisoned lock is safe to reuse.
-    cache.lock().unwrap_or_else(|e| e.into_inner())
-}
-
-/// What the prefetcher should read: the bricks that DATA items at `steps` will need.
-struct PrefetchJob {
-    steps: Vec<usize>,
-    spatial_tol: f64,
-    temporal_tol: f64,
-    order: ViewOrder,
-    classifier: Arc<Classifier>,
-}
-
-/// A background thread that reads bricks into the shared cache ahead of the frames that will
-/// need them (Cox and Ellsworth's demand paging, with read-ahead). Only the newest job is
-/// worked on; the cache's budget bounds what it keeps, as for everything else.
-struct Prefetcher {
-    jobs: Option<std::sync::mpsc::Sender<PrefetchJob>>,
-    thread: Option<std::thread::JoinHandle<()>>,
-    loaded: Arc<AtomicU64>,
-}
-
-impl Prefetcher {
-    fn start(tree: Arc<Tree>, source: Arc<dyn BrickSource>, cache: SharedCache) -> Prefetcher {
-        let (tx, rx) = std::sync::mpsc::channel::<PrefetchJob>();
-        let loaded = Arc::new(AtomicU64::new(0));
-        let counter = loaded.clone();
-        let thread = std::thread::Builder::new()
-            .name("tspvol-prefetch".into())
-            .spawn(move || {
-                while let Ok(mut job) = rx.recv() {
-                    // Skip to the newest request: older ones are for steps already shown.
-                    while let Ok(newer) = rx.try_recv() {
-                        job = newer;
-                    }
-                    for &t in &job.steps {
-                        let Ok(items) = tree.select(t, job.spatial_tol, job.temporal_tol, job.order) else {
-                            continue;
-                        };
-                        for item in items.iter().filter(|i| i.kind == Kind::Data) {
-                            let leaf = tree.octree.nodes[item.node as usize].leaf as usize;
-                            let [lo, hi] = tree.padded_range(leaf, item.a as usize);
-                            if job.classifier.transparent(lo, hi) {
-                                continue;
-                            }
-                            let key = CacheKey::Brick { leaf: leaf as u32, step: item.a };
-                            if lock(&cache).contains(&key) {
-                                continue;
-                            }
-                            let node = &tree.octree.nodes[item.node as usize];
-                            // A brick that fails to read is left for the frame that needs it,
-                            // which reports the error.
-                            if let Ok((brick, _)) = source.brick(leaf, node.lo, node.hi, item.a as usize) {
-                                lock(&cache).insert(key, Arc::new(Cached::Brick(brick)));
-                                counter.fetch_add(1, Ordering::Relaxed);
-                            }
-                        }
-                    }
-                }
-            })
-            .expect("a thread can be started");
-        Prefetcher { jobs: Some(tx), thread: Some(thread), loaded }
-    }
-}
-
-impl Drop for Prefetcher {
-    fn drop(&mut self) {
-        self.jobs.take(); // closes the channel; the thread ends after its current brick
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
-    }
 }
 
 fn prepare(tree: &Tree, s: &RenderSettings) -> Result<Prepared> {
@@ -249,7 +112,10 @@ impl Renderer {
         memory_budget: usize,
         threads: Option<usize>,
     ) -> Result<Renderer> {
-        if source.grid().dims != tree.grid.dims || source.steps() != tree.steps {
+        if source.grid().dims != tree.grid.dims
+            || source.steps() != tree.steps
+            || source.layout() != &tree.octree.layout()
+        {
             return Err(Error::Shape("the brick source does not match the tree".into()));
         }
         let prepared = prepare(&tree, &settings)?;
@@ -326,7 +192,7 @@ impl Renderer {
 
     /// Bricks the read-ahead thread has read so far.
     pub fn bricks_prefetched(&self) -> u64 {
-        self.prefetcher.as_ref().map_or(0, |p| p.loaded.load(Ordering::Relaxed))
+        self.prefetcher.as_ref().map_or(0, Prefetcher::loaded)
     }
 
     fn install<R: Send>(&self, f: impl FnOnce() -> R + Send) -> R {
@@ -342,10 +208,10 @@ impl Renderer {
         check_tolerance("spatial_tol", spatial_tol)?;
         check_tolerance("temporal_tol", temporal_tol)?;
         let frame = self.install(|| self.render_frame(t, spatial_tol, temporal_tol))?;
-        if let Some(jobs) = self.prefetcher.as_ref().and_then(|p| p.jobs.as_ref()) {
+        if let Some(prefetcher) = &self.prefetcher {
             let steps = [t + 1, t.wrapping_sub(1)].into_iter().filter(|&s| s < self.tree.steps).collect();
             let p = &self.prepared;
-            let _ = jobs.send(PrefetchJob {
+            prefetcher.request(PrefetchJob {
                 steps,
                 spatial_tol,
                 temporal_tol,
@@ -362,7 +228,7 @@ impl Renderer {
         self.install(|| {
             let start = Instant::now();
             let p = &self.prepared;
-            let whole = self.source.whole_step(&self.tree.octree, t)?;
+            let whole = Brick::whole(&self.tree.grid, &self.source.step(t)?);
             let r = render_reference(
                 &self.tree.grid,
                 &whole,
@@ -469,9 +335,8 @@ impl Renderer {
             counters.brick_hits.fetch_add(1, Ordering::Relaxed);
             return Ok(b);
         }
-        let node = &self.tree.octree.nodes[self.tree.octree.leaves[leaf] as usize];
         let started = Instant::now();
-        let (brick, bytes) = self.source.brick(leaf, node.lo, node.hi, step)?;
+        let (brick, bytes) = self.source.brick(leaf, step)?;
         counters.stall_us.fetch_add(started.elapsed().as_micros() as u64, Ordering::Relaxed);
         counters.bricks_loaded.fetch_add(1, Ordering::Relaxed);
         counters.bytes_read.fetch_add(bytes as u64, Ordering::Relaxed);
@@ -590,10 +455,9 @@ mod tests {
             }
         }
         let grid = Grid::new(dims, [1.0, 1.2, 0.9], [0.5, -1.0, 2.0]).unwrap();
-        let series = Arc::new(MemorySeries::new(grid, steps, data).unwrap());
-        let tree =
-            Arc::new(build(series.as_ref(), BuildOptions { brick: 8, metric: Metric::Range }, &|_, _| {}).unwrap());
-        (tree, Arc::new(crate::brick::StepBricks(series)))
+        let series = MemorySeries::new(grid, steps, data).unwrap();
+        let (tree, bricks) = build(&series, BuildOptions { brick: 8, metric: Metric::Range }, &|_, _| {}).unwrap();
+        (Arc::new(tree), Arc::new(bricks))
     }
 
     fn settings(tree: &Tree, fov: Option<f64>, azimuth: f64, shading: bool) -> RenderSettings {

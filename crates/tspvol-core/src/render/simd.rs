@@ -646,7 +646,7 @@ mod tests {
         }
         let (lo, hi) = ([32usize, 0, 16], [64usize, 32, 48]);
         let dims = [40, 40, 40];
-        let (base, padded) = crate::brick::Brick::padded(lo, hi);
+        let (base, padded) = crate::brick::LeafBox { lo, hi }.padded();
         let mut rng = Rng(0x9e3779b97f4a7c15);
         // Noise, except for a constant slab where the gradient is zero and shading leaves
         // samples unlit.

@@ -1,5 +1,7 @@
-//! Building a tree: one pass over each leaf brick's voxels per step, parallel over bricks, and
-//! an upward aggregation of the per-leaf moments (no voxel is read twice).
+//! Building a tree, the same way in memory and into a store (`Builder`): each step is checked
+//! and cut into padded leaf bricks as it comes, parallel over bricks; then one pass over each
+//! leaf's bricks, parallel over leaves, and an upward aggregation of the per-leaf moments give
+//! the statistics (no voxel is read twice).
 //!
 //! Per leaf, the time tree is walked in postorder. A step's voxels start per-voxel moments
 //! (mean = value, M2 = 0); an inner span merges its two children's per-voxel moments with Chan's
@@ -13,29 +15,11 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use rayon::prelude::*;
 
 use super::{Metric, Octree, SpanStats, TimeTree, Tree};
-use crate::brick::{Brick, BrickSource};
-use crate::error::Result;
+use crate::brick::{Brick, BrickSink, BrickSource, Layout, MemoryBricks};
+use crate::error::{Error, Result};
 use crate::stats::Moments;
-use crate::volume::{Grid, StepSource};
-
-/// A borrowed step source seen as a brick source.
-struct Borrowed<'a>(&'a dyn StepSource);
-
-impl BrickSource for Borrowed<'_> {
-    fn grid(&self) -> &Grid {
-        self.0.grid()
-    }
-
-    fn steps(&self) -> usize {
-        self.0.steps()
-    }
-
-    fn brick(&self, _leaf: usize, lo: [usize; 3], hi: [usize; 3], step: usize) -> Result<(Brick, usize)> {
-        let brick = Brick::read(self.0, step, lo, hi)?;
-        let bytes = brick.data.len() * 4;
-        Ok((brick, bytes))
-    }
-}
+use crate::volume::series::scan_values;
+use crate::volume::{Grid, StepSource, StepView};
 
 #[derive(Clone, Copy, Debug)]
 pub struct BuildOptions {
@@ -52,22 +36,148 @@ impl Default for BuildOptions {
 /// Called with (leaves done, leaves in all) as the build progresses, from any worker thread.
 pub type Progress<'a> = &'a (dyn Fn(usize, usize) + Sync);
 
-pub fn build(source: &dyn StepSource, options: BuildOptions, progress: Progress) -> Result<Tree> {
-    let value_range = scan_series(source)?;
-    build_from_bricks(&Borrowed(source), value_range, options, progress)
+/// The one way a tree is built, in memory or into a store: the steps come in one at a time
+/// (`write_step`), each is checked and cut into padded bricks that go to a sink, and
+/// `finish` computes the statistics from the bricks alone. So the input is never held whole,
+/// and memory and stores get the same bricks and the same statistics.
+pub struct Builder {
+    grid: Grid,
+    steps: usize,
+    options: BuildOptions,
+    octree: Octree,
+    layout: Layout,
+    written: Vec<bool>,
+    value_range: [f32; 2],
 }
 
-/// Builds the tree from bricks alone (memory or a store) once the series' value range is known:
-/// one pass over each leaf's bricks, parallel over leaves, then the upward aggregation.
-pub fn build_from_bricks(
+impl Builder {
+    pub fn new(grid: Grid, steps: usize, options: BuildOptions) -> Result<Builder> {
+        if steps == 0 {
+            return Err(Error::Shape("the series has no time steps (T = 0)".into()));
+        }
+        let octree = Octree::build(grid.dims, options.brick)?;
+        let layout = octree.layout();
+        Ok(Builder {
+            grid,
+            steps,
+            options,
+            octree,
+            layout,
+            written: vec![false; steps],
+            value_range: [f32::INFINITY, f32::NEG_INFINITY],
+        })
+    }
+
+    pub fn grid(&self) -> &Grid {
+        &self.grid
+    }
+
+    pub fn steps(&self) -> usize {
+        self.steps
+    }
+
+    pub fn options(&self) -> BuildOptions {
+        self.options
+    }
+
+    pub fn layout(&self) -> &Layout {
+        &self.layout
+    }
+
+    /// Checks step `t` (`nz * ny * nx` values, x fastest; every value finite), cuts it into
+    /// the padded brick of every leaf, parallel over leaves, and puts them into `sink`.
+    pub fn write_step(&mut self, t: usize, values: &[f32], sink: &dyn BrickSink) -> Result<()> {
+        if t >= self.steps {
+            return Err(Error::StepOutOfRange { step: t as i64, steps: self.steps });
+        }
+        if self.written[t] {
+            return Err(Error::parameter("build", format!("step {t} was written already")));
+        }
+        if values.len() != self.grid.voxels() {
+            return Err(Error::Shape(format!(
+                "step {t} holds {} values, the grid {:?} (x, y, z) needs {}",
+                values.len(),
+                self.grid.dims,
+                self.grid.voxels()
+            )));
+        }
+        let [lo, hi] = scan_values(values, t, self.grid.dims)?;
+        let view = StepView { grid: &self.grid, step: t, data: values };
+        self.layout
+            .leaves
+            .par_iter()
+            .enumerate()
+            .try_for_each(|(leaf, own)| sink.put(leaf, t, Brick::cut(&view, t, own)?))?;
+        self.value_range = [self.value_range[0].min(lo), self.value_range[1].max(hi)];
+        self.written[t] = true;
+        Ok(())
+    }
+
+    /// The tree, its statistics computed from the bricks that `source` gives back (the ones
+    /// put into the sink): one pass over each leaf's bricks, parallel over leaves, then the
+    /// upward aggregation.
+    pub fn finish(self, source: &dyn BrickSource, progress: Progress) -> Result<Tree> {
+        if let Some(t) = self.written.iter().position(|w| !w) {
+            return Err(Error::parameter("build", format!("step {t} of {} was never written", self.steps)));
+        }
+        if source.layout() != &self.layout || source.steps() != self.steps {
+            return Err(Error::Shape("the brick source does not hold the bricks of this build".into()));
+        }
+        statistics(source, self.octree, self.value_range, self.options, progress)
+    }
+}
+
+/// A build that keeps its bricks in memory (`MemoryBricks`): the tree's only copy of its
+/// voxels, cut step by step from the caller's buffers.
+pub struct MemoryWriter {
+    builder: Builder,
+    bricks: MemoryBricks,
+}
+
+impl MemoryWriter {
+    pub fn new(grid: Grid, steps: usize, options: BuildOptions) -> Result<MemoryWriter> {
+        let builder = Builder::new(grid.clone(), steps, options)?;
+        let bricks = MemoryBricks::new(grid, steps, builder.layout().clone())?;
+        Ok(MemoryWriter { builder, bricks })
+    }
+
+    pub fn grid(&self) -> &Grid {
+        self.builder.grid()
+    }
+
+    pub fn write_step(&mut self, t: usize, values: &[f32]) -> Result<()> {
+        self.builder.write_step(t, values, &self.bricks)
+    }
+
+    pub fn finish(self, progress: Progress) -> Result<(Tree, MemoryBricks)> {
+        let tree = self.builder.finish(&self.bricks, progress)?;
+        Ok((tree, self.bricks))
+    }
+}
+
+/// Builds a tree in memory from any step source, one step at a time.
+pub fn build(source: &dyn StepSource, options: BuildOptions, progress: Progress) -> Result<(Tree, MemoryBricks)> {
+    let grid = source.grid().clone();
+    let mut writer = MemoryWriter::new(grid.clone(), source.steps(), options)?;
+    let mut values = vec![0.0; grid.voxels()];
+    for t in 0..source.steps() {
+        source.read_clamped(t, [0; 3], grid.dims, &mut values)?;
+        writer.write_step(t, &values)?;
+    }
+    writer.finish(progress)
+}
+
+/// The statistics of every (node, span), from the bricks alone once the series' value range
+/// is known.
+fn statistics(
     source: &dyn BrickSource,
+    octree: Octree,
     value_range: [f32; 2],
     options: BuildOptions,
     progress: Progress,
 ) -> Result<Tree> {
     let grid = source.grid().clone();
     let steps = source.steps();
-    let octree = Octree::build(grid.dims, options.brick)?;
     let range = value_range[1] as f64 - value_range[0] as f64;
     let time = TimeTree::new(steps);
 
@@ -77,9 +187,8 @@ pub fn build_from_bricks(
         .leaves
         .par_iter()
         .enumerate()
-        .map(|(leaf, &id)| {
-            let node = &octree.nodes[id as usize];
-            let result = LeafPass::new(source, leaf, node.lo, node.hi, options.metric, range, &time).run();
+        .map(|(leaf, _)| {
+            let result = LeafPass::new(source, leaf, options.metric, range, &time).run();
             progress(done.fetch_add(1, Ordering::Relaxed) + 1, total);
             result
         })
@@ -134,17 +243,6 @@ pub fn build_from_bricks(
     })
 }
 
-/// Min and max over all steps; the first non-finite voxel (in step order) is an error.
-fn scan_series(source: &dyn StepSource) -> Result<[f32; 2]> {
-    let per_step: Vec<Result<[f32; 2]>> = (0..source.steps()).into_par_iter().map(|t| source.scan(t)).collect();
-    let mut range = [f32::INFINITY, f32::NEG_INFINITY];
-    for r in per_step {
-        let [lo, hi] = r?;
-        range = [range[0].min(lo), range[1].max(hi)];
-    }
-    Ok(range)
-}
-
 struct LeafStats {
     moments: Vec<Moments>,
     temporal_sum: Vec<f64>,
@@ -160,8 +258,7 @@ struct VoxelMoments {
 struct LeafPass<'a> {
     source: &'a dyn BrickSource,
     leaf: usize,
-    lo: [usize; 3],
-    hi: [usize; 3],
+    own: [usize; 3],
     metric: Metric,
     range: f64,
     time: &'a TimeTree,
@@ -170,21 +267,14 @@ struct LeafPass<'a> {
 }
 
 impl<'a> LeafPass<'a> {
-    fn new(
-        source: &'a dyn BrickSource,
-        leaf: usize,
-        lo: [usize; 3],
-        hi: [usize; 3],
-        metric: Metric,
-        range: f64,
-        time: &'a TimeTree,
-    ) -> Self {
+    fn new(source: &'a dyn BrickSource, leaf: usize, metric: Metric, range: f64, time: &'a TimeTree) -> Self {
         let out = LeafStats {
             moments: vec![Moments::EMPTY; time.len()],
             temporal_sum: vec![0.0; time.len()],
             padded_range: vec![[0.0; 2]; source.steps()],
         };
-        LeafPass { source, leaf, lo, hi, metric, range, time, out, spare: Vec::new() }
+        let own = source.layout().leaves[leaf].own_dims();
+        LeafPass { source, leaf, own, metric, range, time, out, spare: Vec::new() }
     }
 
     fn run(mut self) -> Result<LeafStats> {
@@ -203,7 +293,7 @@ impl<'a> LeafPass<'a> {
         };
         let mut acc = self.span(left)?;
         let other = self.span(right)?;
-        let (nl, nr) = (self.time.span(left).len() as f64, self.time.span(right).len() as f64);
+        let (nl, nr) = (self.time.span(left).steps() as f64, self.time.span(right).steps() as f64);
         let n = nl + nr;
         let mut temporal_sum = 0.0;
         for i in 0..acc.mean.len() {
@@ -221,18 +311,17 @@ impl<'a> LeafPass<'a> {
 
     /// Reads one step of the padded brick; starts the per-voxel moments of its own voxels.
     fn step(&mut self, s: usize, t: usize) -> Result<VoxelMoments> {
-        let (brick, _) = self.source.brick(self.leaf, self.lo, self.hi, t)?;
+        let (brick, _) = self.source.brick(self.leaf, t)?;
         let padded = brick.data.iter().fold([f32::INFINITY, f32::NEG_INFINITY], |[lo, hi], &v| [lo.min(v), hi.max(v)]);
         self.out.padded_range[t] = padded;
-        let own: [usize; 3] = std::array::from_fn(|a| self.hi[a] - self.lo[a]);
-        let n = own.iter().product();
-        let mut moments = self.take_buffer(n);
+        let own = self.own;
+        let mut moments = self.take_buffer(own.iter().product());
         let [px, py, _] = brick.dims;
-        let g = crate::brick::GHOST_LO;
+        let [ox, oy, oz] = Layout::OWN_OFFSET;
         let mut o = 0;
         for k in 0..own[2] {
             for j in 0..own[1] {
-                let row = ((k + g) * py + j + g) * px + g;
+                let row = ((k + oz) * py + j + oy) * px + ox;
                 for &v in &brick.data[row..row + own[0]] {
                     moments.mean[o] = v as f64;
                     o += 1;
@@ -308,7 +397,7 @@ mod tests {
             1.0 + ((x * 7 + y * 13 + z * 3 + t * 5) % 17) as f32 * 0.1 + if x > 9 { t as f32 * 0.01 } else { 0.0 }
         });
         for metric in [Metric::Range, Metric::Cov] {
-            let tree = build(&s, BuildOptions { brick: 8, metric }, &|_, _| {}).unwrap();
+            let (tree, _) = build(&s, BuildOptions { brick: 8, metric }, &|_, _| {}).unwrap();
             let range = (tree.value_range[1] - tree.value_range[0]) as f64;
             for (id, node) in tree.octree.nodes.iter().enumerate() {
                 for (si, span) in tree.time.spans().iter().enumerate() {
@@ -327,7 +416,7 @@ mod tests {
     #[test]
     fn constant_and_static_regions_have_zero_error() {
         let s = series([20, 9, 9], 4, |t, x, _, _| if x < 8 { 2.5 } else { 1.0 + t as f32 * 0.5 });
-        let tree = build(&s, BuildOptions { brick: 8, metric: Metric::Cov }, &|_, _| {}).unwrap();
+        let (tree, _) = build(&s, BuildOptions { brick: 8, metric: Metric::Cov }, &|_, _| {}).unwrap();
         let first_leaf = tree.octree.leaves[0] as usize;
         for si in 0..tree.time.len() {
             let st = tree.stat(first_leaf, si);
@@ -343,6 +432,34 @@ mod tests {
                 assert_eq!((at.step, at.z, at.y, at.x), (2, 2, 1, 3));
             }
             other => panic!("expected a non-finite error, got {:?}", other.err()),
+        }
+    }
+
+    #[test]
+    fn steps_come_in_any_order_once_each_and_all_of_them() {
+        let s = series([19, 11, 10], 4, |t, x, y, z| ((x * 3 + y * 5 + z * 7 + t * 11) % 23) as f32 - 4.0);
+        let options = BuildOptions { brick: 8, metric: Metric::Range };
+        let (tree, bricks) = build(&s, options, &|_, _| {}).unwrap();
+        let mut w = MemoryWriter::new(s.grid().clone(), 4, options).unwrap();
+        for t in [2, 0, 3] {
+            w.write_step(t, s.step(t)).unwrap();
+        }
+        assert!(matches!(w.write_step(4, s.step(0)), Err(Error::StepOutOfRange { step: 4, steps: 4 })));
+        assert!(w.write_step(0, s.step(0)).unwrap_err().to_string().contains("step 0 was written already"));
+        assert!(matches!(w.write_step(1, &s.step(1)[1..]), Err(Error::Shape(_))));
+        let mut unfinished = MemoryWriter::new(s.grid().clone(), 4, options).unwrap();
+        unfinished.write_step(0, s.step(0)).unwrap();
+        let err = unfinished.finish(&|_, _| {}).err().expect("three steps are missing").to_string();
+        assert!(err.contains("step 1 of 4 was never written"), "{err}");
+        w.write_step(1, s.step(1)).unwrap();
+        let (shuffled, held) = w.finish(&|_, _| {}).unwrap();
+        assert_eq!(
+            (shuffled.stats, shuffled.padded_range, shuffled.value_range),
+            (tree.stats, tree.padded_range, tree.value_range)
+        );
+        for t in 0..4 {
+            assert_eq!(held.step(t).unwrap(), s.step(t));
+            assert_eq!(bricks.step(t).unwrap(), s.step(t));
         }
     }
 }

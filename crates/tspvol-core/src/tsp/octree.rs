@@ -8,6 +8,7 @@
 //! Node ids are assigned breadth first (the root is 0, a node's children are contiguous and
 //! later than it), children in x-fastest order of their octant.
 
+use crate::brick::{Layout, LeafBox};
 use crate::error::{Error, Result};
 
 #[derive(Clone, Debug, PartialEq)]
@@ -117,6 +118,13 @@ impl Octree {
 
     pub fn len(&self) -> usize {
         self.nodes.len()
+    }
+
+    /// Where the leaves' bricks sit: leaf l is node `leaves[l]`.
+    pub fn layout(&self) -> Layout {
+        let leaves =
+            self.leaves.iter().map(|&id| LeafBox { lo: self.nodes[id as usize].lo, hi: self.nodes[id as usize].hi });
+        Layout { dims: self.nodes[0].hi, leaves: leaves.collect() }
     }
 
     pub fn is_empty(&self) -> bool {

@@ -13,7 +13,8 @@ impl Span {
         self.a == self.b
     }
 
-    pub fn len(&self) -> usize {
+    /// Steps in the span (`b - a + 1`; a span is never empty).
+    pub fn steps(&self) -> usize {
         (self.b - self.a + 1) as usize
     }
 

@@ -158,7 +158,7 @@ mod tests {
             }
         }
         let s = MemorySeries::new(Grid::new(dims, [1.0; 3], [0.0; 3]).unwrap(), steps, data).unwrap();
-        build(&s, BuildOptions { brick: 8, metric: Metric::Range }, &|_, _| {}).unwrap()
+        build(&s, BuildOptions { brick: 8, metric: Metric::Range }, &|_, _| {}).unwrap().0
     }
 
     #[test]

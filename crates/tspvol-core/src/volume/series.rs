@@ -152,7 +152,7 @@ mod tests {
         let grid = Grid::new([3, 2, 1], [1.0; 3], [0.0; 3]).unwrap();
         let data: Vec<f32> = (0..6).map(|v| v as f32).collect();
         let s = MemorySeries::new(grid, 1, data).unwrap();
-        let mut out = vec![0.0; 5 * 1 * 1];
+        let mut out = vec![0.0; 5];
         s.read_clamped(0, [-1, 1, 0], [5, 1, 1], &mut out).unwrap();
         assert_eq!(out, vec![3.0, 3.0, 4.0, 5.0, 5.0]);
         let mut out = vec![0.0; 2 * 3];

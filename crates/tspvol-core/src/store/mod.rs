@@ -15,24 +15,28 @@
 //! - the group's attribute `tspvol`: format, version, shape, spacing, origin, brick, metric,
 //!   dtype, value range, source, and `complete: true`, written last.
 //!
-//! Building writes all bricks step by step (`StoreWriter::write_step`, one step in memory at a
-//! time), then computes the statistics by reading each leaf's bricks back, parallel over leaves.
+//! - `writer`: a build into a store (`StoreWriter`), step by step, one step in memory at a
+//!   time, then the statistics computed by reading each leaf's bricks back;
+//! - `lifecycle`: where a build writes (`<path>.partial-<pid>`) and how the finished store
+//!   replaces what was at its path, atomically.
+
+mod lifecycle;
+mod writer;
+
+pub use writer::StoreWriter;
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use rayon::prelude::*;
 use serde_json::{json, Value};
 use zarrs::array::{data_type, Array, ArrayBuilder};
 use zarrs::filesystem::FilesystemStore;
 
-use super::{Brick, BrickSource, GHOST_HI, GHOST_LO};
+use crate::brick::{Brick, BrickSink, BrickSource, Layout, GHOST_HI, GHOST_LO};
 use crate::error::{Error, Result};
-use crate::tsp::build::{build_from_bricks, BuildOptions, Progress};
 use crate::tsp::octree::Node;
 use crate::tsp::{Metric, Octree, SpanStats, TimeTree, Tree};
-use crate::volume::series::scan_values;
-use crate::volume::{Grid, StepView};
+use crate::volume::Grid;
 
 pub const FORMAT: &str = "tspvol";
 pub const FORMAT_VERSION: u64 = 1;
@@ -48,161 +52,6 @@ fn open_fs(path: &Path) -> Result<Arc<FilesystemStore>> {
 /// Side of a brick chunk: the largest padded brick.
 fn chunk_side(brick: usize) -> usize {
     brick + GHOST_LO + GHOST_HI
-}
-
-/// Writes a store step by step.
-pub struct StoreWriter {
-    path: PathBuf,
-    fs: Arc<FilesystemStore>,
-    bricks: Array<FilesystemStore>,
-    grid: Grid,
-    steps: usize,
-    options: BuildOptions,
-    octree: Octree,
-    written: Vec<bool>,
-    value_range: [f32; 2],
-    /// Threads that write chunks: the file system store syncs every chunk file before
-    /// returning, so writes wait on the disk far more than on the CPU; more writers than cores
-    /// keep the disk busy.
-    writers: rayon::ThreadPool,
-}
-
-/// Chunk writers per store build (see `StoreWriter::writers`).
-const WRITER_THREADS: usize = 8;
-
-impl StoreWriter {
-    /// Starts a store in the empty or missing directory `path`.
-    pub fn create(path: &Path, grid: Grid, steps: usize, options: BuildOptions) -> Result<StoreWriter> {
-        if steps == 0 {
-            return Err(Error::Shape("the series has no time steps (T = 0)".into()));
-        }
-        let octree = Octree::build(grid.dims, options.brick)?;
-        std::fs::create_dir_all(path).map_err(|e| store_err(path, "cannot create the store directory", e))?;
-        let fs = open_fs(path)?;
-        let side = chunk_side(options.brick) as u64;
-        let leaves = octree.leaves.len() as u64;
-        let bricks = ArrayBuilder::new(
-            vec![leaves, steps as u64, side, side, side],
-            vec![1, 1, side, side, side],
-            data_type::float32(),
-            // A chunk equal to the fill value everywhere is not written at all, so the fill
-            // value must be one that data never holds: NaN (the build refuses it).
-            f32::NAN,
-        )
-        .bytes_to_bytes_codecs(vec![
-            Arc::new(zarrs::array::codec::ZstdCodec::new(3, false)),
-            Arc::new(zarrs::array::codec::Crc32cCodec::new()),
-        ])
-        .dimension_names(["leaf", "t", "z", "y", "x"].into())
-        .build(fs.clone(), "/bricks")
-        .map_err(|e| store_err(path, "cannot create the bricks array", e))?;
-        bricks.store_metadata().map_err(|e| store_err(path, "cannot write the bricks metadata", e))?;
-        Ok(StoreWriter {
-            path: path.to_path_buf(),
-            fs,
-            bricks,
-            grid,
-            steps,
-            options,
-            octree,
-            written: vec![false; steps],
-            value_range: [f32::INFINITY, f32::NEG_INFINITY],
-            writers: rayon::ThreadPoolBuilder::new()
-                .num_threads(WRITER_THREADS.max(rayon::current_num_threads()))
-                .thread_name(|i| format!("tspvol-store-writer-{i}"))
-                .build()
-                .map_err(|e| Error::Store(format!("cannot start the store writers: {e}")))?,
-        })
-    }
-
-    pub fn grid(&self) -> &Grid {
-        &self.grid
-    }
-
-    /// Writes every brick of step `t` from the step's voxels (`nz * ny * nx`, x fastest).
-    pub fn write_step(&mut self, t: usize, values: &[f32]) -> Result<()> {
-        if t >= self.steps {
-            return Err(Error::StepOutOfRange { step: t as i64, steps: self.steps });
-        }
-        if values.len() != self.grid.voxels() {
-            return Err(Error::Shape(format!(
-                "step {t} holds {} values, the grid {:?} (x, y, z) needs {}",
-                values.len(),
-                self.grid.dims,
-                self.grid.voxels()
-            )));
-        }
-        let [lo, hi] = scan_values(values, t, self.grid.dims)?;
-        let view = StepView { grid: &self.grid, step: t, data: values };
-        let side = chunk_side(self.options.brick);
-        let octree = &self.octree;
-        let bricks = &self.bricks;
-        let path = &self.path;
-        self.writers.install(|| {
-            octree.leaves.par_iter().enumerate().try_for_each(|(leaf, &id)| {
-                let node = &octree.nodes[id as usize];
-                let brick = Brick::read(&view, t, node.lo, node.hi)?;
-                let mut chunk = vec![0.0f32; side * side * side];
-                let [px, py, pz] = brick.dims;
-                for k in 0..pz {
-                    for j in 0..py {
-                        let src = (k * py + j) * px;
-                        let dst = (k * side + j) * side;
-                        chunk[dst..dst + px].copy_from_slice(&brick.data[src..src + px]);
-                    }
-                }
-                bricks
-                    .store_chunk(&[leaf as u64, t as u64, 0, 0, 0], chunk)
-                    .map_err(|e| store_err(path, format!("cannot write the brick of leaf {leaf} at step {t}"), e))
-            })
-        })?;
-        self.value_range = [self.value_range[0].min(lo), self.value_range[1].max(hi)];
-        self.written[t] = true;
-        Ok(())
-    }
-
-    /// Computes the statistics from the written bricks, writes the tables and, last, the
-    /// metadata that marks the store complete. `attributes` are merged into the metadata.
-    pub fn finish(self, attributes: Value, progress: Progress) -> Result<(Tree, StoreSource)> {
-        if let Some(t) = self.written.iter().position(|w| !w) {
-            return Err(Error::Store(format!("{}: step {t} was never written", self.path.display())));
-        }
-        let source = StoreSource {
-            path: self.path.clone(),
-            bricks: self.bricks,
-            grid: self.grid.clone(),
-            steps: self.steps,
-            side: chunk_side(self.options.brick),
-            // A store being written moves into place when done: it has no fixed identity yet.
-            identity: None,
-        };
-        let tree = build_from_bricks(&source, self.value_range, self.options, progress)?;
-        write_tables(&self.path, &self.fs, &tree)?;
-        let mut meta = json!({
-            "format": FORMAT,
-            "format_version": FORMAT_VERSION,
-            "shape": [tree.steps, tree.grid.dims[2], tree.grid.dims[1], tree.grid.dims[0]],
-            "spacing": tree.grid.spacing,
-            "origin": tree.grid.origin,
-            "brick": tree.brick,
-            "metric": tree.metric.name(),
-            "value_range": tree.value_range,
-            "layout": "bricks[leaf, t, k, j, i] = voxel (x0 - 1 + i, y0 - 1 + j, z0 - 1 + k) of step t, \
-                       with leaf = nodes[n, 2] and [x0, x1) ... = nodes[n, 3:9] for leaf nodes; see docs/store.md",
-        });
-        if let (Some(m), Value::Object(extra)) = (meta.as_object_mut(), attributes) {
-            for (k, v) in extra {
-                m.entry(k).or_insert(v);
-            }
-            m.insert("complete".into(), Value::Bool(true));
-        }
-        let mut group = zarrs::group::GroupBuilder::new()
-            .build(self.fs.clone(), "/")
-            .map_err(|e| store_err(&self.path, "cannot create the root group", e))?;
-        group.attributes_mut().insert("tspvol".into(), meta);
-        group.store_metadata().map_err(|e| store_err(&self.path, "cannot write the store metadata", e))?;
-        Ok((tree, source))
-    }
 }
 
 /// A row of the `nodes` table: id, parent, leaf index, then lo and hi per axis.
@@ -278,15 +127,18 @@ where
     array.store_chunk(&vec![0; shape.len()], values).map_err(|e| store_err(path, format!("cannot write {name}"), e))
 }
 
-/// Bricks read from a store, one chunk per (leaf, step).
+/// The bricks of a store, one chunk per (leaf, step): read (`BrickSource`) and, while a build
+/// writes the store, written (`BrickSink`).
 pub struct StoreSource {
     path: PathBuf,
     bricks: Array<FilesystemStore>,
     grid: Grid,
     steps: usize,
     side: usize,
+    layout: Layout,
     /// The store directory's identity when opened: a store rebuilt at the same path is another
-    /// directory, whose bricks must not be mixed with this tree's statistics.
+    /// directory, whose bricks must not be mixed with this tree's statistics. None while the
+    /// store is being written (it moves into place when done).
     identity: Option<(u64, u64)>,
 }
 
@@ -317,6 +169,41 @@ impl StoreSource {
         }
         Ok(())
     }
+
+    fn check_step(&self, step: usize) -> Result<()> {
+        if step >= self.steps {
+            return Err(Error::StepOutOfRange { step: step as i64, steps: self.steps });
+        }
+        Ok(())
+    }
+}
+
+/// Creates the `bricks` array of a new store and writes its metadata.
+fn create_bricks(
+    path: &Path,
+    fs: &Arc<FilesystemStore>,
+    leaves: usize,
+    steps: usize,
+    side: usize,
+) -> Result<Array<FilesystemStore>> {
+    let side = side as u64;
+    let bricks = ArrayBuilder::new(
+        vec![leaves as u64, steps as u64, side, side, side],
+        vec![1, 1, side, side, side],
+        data_type::float32(),
+        // A chunk equal to the fill value everywhere is not written at all, so the fill
+        // value must be one that data never holds: NaN (the build refuses it).
+        f32::NAN,
+    )
+    .bytes_to_bytes_codecs(vec![
+        Arc::new(zarrs::array::codec::ZstdCodec::new(3, false)),
+        Arc::new(zarrs::array::codec::Crc32cCodec::new()),
+    ])
+    .dimension_names(["leaf", "t", "z", "y", "x"].into())
+    .build(fs.clone(), "/bricks")
+    .map_err(|e| store_err(path, "cannot create the bricks array", e))?;
+    bricks.store_metadata().map_err(|e| store_err(path, "cannot write the bricks metadata", e))?;
+    Ok(bricks)
 }
 
 impl BrickSource for StoreSource {
@@ -328,7 +215,13 @@ impl BrickSource for StoreSource {
         self.steps
     }
 
-    fn brick(&self, leaf: usize, lo: [usize; 3], hi: [usize; 3], step: usize) -> Result<(Brick, usize)> {
+    fn layout(&self) -> &Layout {
+        &self.layout
+    }
+
+    fn brick(&self, leaf: usize, step: usize) -> Result<(Brick, usize)> {
+        let (base, dims) = self.layout.leaf(leaf)?.padded();
+        self.check_step(step)?;
         let idx = [leaf as u64, step as u64, 0, 0, 0];
         let key = format!("bricks/c/{leaf}/{step}/0/0/0");
         let where_ = || format!("the brick of leaf {leaf} at step {step} (chunk {key})");
@@ -341,7 +234,6 @@ impl BrickSource for StoreSource {
         // The encoded size, from the file system: reading the chunk a second time to count it
         // would double the I/O.
         let bytes_read = std::fs::metadata(self.path.join(&key)).map(|m| m.len() as usize).unwrap_or(0);
-        let (base, dims) = Brick::padded(lo, hi);
         let side = self.side;
         let mut data = vec![0.0f32; dims.iter().product()];
         for k in 0..dims[2] {
@@ -353,6 +245,56 @@ impl BrickSource for StoreSource {
         }
         Ok((Brick { data, base: base.map(|b| b as i32), dims }, bytes_read))
     }
+}
+
+impl BrickSink for StoreSource {
+    /// Writes the brick into its chunk, the padded extent first and zeros after it.
+    fn put(&self, leaf: usize, step: usize, brick: Brick) -> Result<()> {
+        self.check_step(step)?;
+        let side = self.side;
+        let mut chunk = vec![0.0f32; side * side * side];
+        let [px, py, pz] = brick.dims;
+        for k in 0..pz {
+            for j in 0..py {
+                let src = (k * py + j) * px;
+                let dst = (k * side + j) * side;
+                chunk[dst..dst + px].copy_from_slice(&brick.data[src..src + px]);
+            }
+        }
+        self.bricks
+            .store_chunk(&[leaf as u64, step as u64, 0, 0, 0], chunk)
+            .map_err(|e| store_err(&self.path, format!("cannot write the brick of leaf {leaf} at step {step}"), e))
+    }
+}
+
+/// Writes the root group's `tspvol` attribute, `complete: true` among it: the last write of a
+/// build. `attributes` (a JSON object) are merged in; the format's own fields win.
+fn write_metadata(path: &Path, fs: &Arc<FilesystemStore>, tree: &Tree, attributes: Value) -> Result<()> {
+    let mut meta = json!({
+        "format": FORMAT,
+        "format_version": FORMAT_VERSION,
+        "shape": [tree.steps, tree.grid.dims[2], tree.grid.dims[1], tree.grid.dims[0]],
+        "spacing": tree.grid.spacing,
+        "origin": tree.grid.origin,
+        "brick": tree.brick,
+        "metric": tree.metric.name(),
+        "value_range": tree.value_range,
+        "layout": "bricks[leaf, t, k, j, i] = voxel (x0 - 1 + i, y0 - 1 + j, z0 - 1 + k) of step t, \
+                   with leaf = nodes[n, 2] and [x0, x1) ... = nodes[n, 3:9] for leaf nodes; see docs/store.md",
+    });
+    if let (Some(m), Value::Object(extra)) = (meta.as_object_mut(), attributes) {
+        for (k, v) in extra {
+            m.entry(k).or_insert(v);
+        }
+    }
+    if let Some(m) = meta.as_object_mut() {
+        m.insert("complete".into(), Value::Bool(true));
+    }
+    let mut group = zarrs::group::GroupBuilder::new()
+        .build(fs.clone(), "/")
+        .map_err(|e| store_err(path, "cannot create the root group", e))?;
+    group.attributes_mut().insert("tspvol".into(), meta);
+    group.store_metadata().map_err(|e| store_err(path, "cannot write the store metadata", e))
 }
 
 fn read_table<T: TableElement>(path: &Path, fs: &Arc<FilesystemStore>, name: &str, shape: &[u64]) -> Result<Vec<T>>
@@ -485,8 +427,16 @@ pub fn open(path: &Path) -> Result<(Tree, StoreSource, Value)> {
         padded_range: ranges.chunks_exact(2).map(|c| [c[0], c[1]]).collect(),
         value_range: [range[0] as f32, range[1] as f32],
     };
-    let source =
-        StoreSource { path: path.to_path_buf(), bricks, grid, steps, side: side as usize, identity: identity(path) };
+    let layout = tree.octree.layout();
+    let source = StoreSource {
+        path: path.to_path_buf(),
+        bricks,
+        grid,
+        steps,
+        side: side as usize,
+        layout,
+        identity: identity(path),
+    };
     Ok((tree, source, meta))
 }
 
@@ -494,7 +444,7 @@ pub fn open(path: &Path) -> Result<(Tree, StoreSource, Value)> {
 mod tests {
     use super::*;
     use crate::brick::StepBricks;
-    use crate::tsp::build::build;
+    use crate::tsp::build::{build, BuildOptions};
     use crate::volume::{MemorySeries, StepSource};
 
     fn series() -> Arc<MemorySeries> {
@@ -517,7 +467,8 @@ mod tests {
         for t in 0..s.steps() {
             w.write_step(t, s.step(t)).unwrap();
         }
-        w.finish(json!({"source": "test"}), &|_, _| {}).unwrap()
+        let (tree, source, _) = w.finish(json!({"source": "test"}), &|_, _| {}).unwrap();
+        (tree, source)
     }
 
     #[test]
@@ -526,24 +477,30 @@ mod tests {
         let options = BuildOptions { brick: 8, metric: Metric::Cov };
         let path = temp("round-trip");
         let (written, _) = write(&path, &s, options);
-        let memory = build(s.as_ref(), options, &|_, _| {}).unwrap();
+        let (memory, _) = build(s.as_ref(), options, &|_, _| {}).unwrap();
         let (opened, source, meta) = open(&path).unwrap();
         assert_eq!(meta["source"], "test");
+        assert_eq!(meta["complete"], true);
         for tree in [&written, &opened] {
             assert_eq!(tree.stats, memory.stats);
             assert_eq!(tree.padded_range, memory.padded_range);
             assert_eq!(tree.value_range, memory.value_range);
         }
-        let from_memory = StepBricks(s.clone());
-        for (leaf, &id) in memory.octree.leaves.iter().enumerate() {
-            let n = &memory.octree.nodes[id as usize];
+        assert_eq!(source.layout(), &memory.octree.layout());
+        let from_memory = StepBricks::new(s.clone(), memory.octree.layout()).unwrap();
+        for leaf in 0..memory.octree.leaves.len() {
             for t in 0..s.steps() {
-                let (a, bytes) = source.brick(leaf, n.lo, n.hi, t).unwrap();
-                let (b, _) = from_memory.brick(leaf, n.lo, n.hi, t).unwrap();
+                let (a, bytes) = source.brick(leaf, t).unwrap();
+                let (b, _) = from_memory.brick(leaf, t).unwrap();
                 assert_eq!((a.data, a.base, a.dims), (b.data, b.base, b.dims));
                 assert!(bytes > 0);
             }
         }
+        for t in 0..s.steps() {
+            assert_eq!(source.step(t).unwrap(), s.step(t));
+        }
+        assert!(matches!(source.brick(0, 4), Err(Error::StepOutOfRange { step: 4, steps: 4 })));
+        assert!(source.brick(memory.octree.leaves.len(), 0).is_err());
         std::fs::remove_dir_all(&path).unwrap();
     }
 
@@ -552,9 +509,8 @@ mod tests {
         let grid = Grid::new([9, 8, 8], [1.0; 3], [0.0; 3]).unwrap();
         let s = MemorySeries::new(grid, 1, vec![0.0; 9 * 8 * 8]).unwrap();
         let path = temp("zeros");
-        let (tree, source) = write(&path, &s, BuildOptions { brick: 8, metric: Metric::Range });
-        let n = &tree.octree.nodes[tree.octree.leaves[0] as usize];
-        assert!(source.brick(0, n.lo, n.hi, 0).unwrap().0.data.iter().all(|&v| v == 0.0));
+        let (_, source) = write(&path, &s, BuildOptions { brick: 8, metric: Metric::Range });
+        assert!(source.brick(0, 0).unwrap().0.data.iter().all(|&v| v == 0.0));
         assert!(open(&path).is_ok());
         std::fs::remove_dir_all(&path).unwrap();
     }
@@ -563,17 +519,17 @@ mod tests {
     fn missing_and_corrupted_chunks_and_incomplete_stores_are_named() {
         let s = series();
         let path = temp("damage");
-        let (tree, source) = write(&path, &s, BuildOptions { brick: 8, metric: Metric::Range });
-        let n = &tree.octree.nodes[tree.octree.leaves[1] as usize];
+        let (_, source) = write(&path, &s, BuildOptions { brick: 8, metric: Metric::Range });
         let chunk = path.join("bricks/c/1/2/0/0/0");
         let mut bytes = std::fs::read(&chunk).unwrap();
         let mid = bytes.len() / 2;
         bytes[mid] ^= 0xff;
         std::fs::write(&chunk, &bytes).unwrap();
-        let err = source.brick(1, n.lo, n.hi, 2).unwrap_err().to_string();
+        let err = source.brick(1, 2).unwrap_err().to_string();
         assert!(err.contains("leaf 1 at step 2") && err.contains("corrupted"), "{err}");
+        assert!(source.step(2).unwrap_err().to_string().contains("corrupted"));
         std::fs::remove_file(&chunk).unwrap();
-        let err = source.brick(1, n.lo, n.hi, 2).unwrap_err().to_string();
+        let err = source.brick(1, 2).unwrap_err().to_string();
         assert!(err.contains("missing"), "{err}");
         std::fs::remove_file(path.join("stats/c/0/0/0")).unwrap();
         let err = open(&path).err().expect("a store without stats").to_string();

@@ -1,0 +1,81 @@
+//! The renderer's one cache and what it holds: bricks under (leaf, step), partial images under
+//! (settings hash, node, representation, span), both weighed by the same byte budget. An image
+//! is reused only under the settings it was made with: their hash is part of its key.
+
+use std::collections::hash_map::DefaultHasher;
+use std::hash::{Hash, Hasher};
+use std::sync::{Arc, Mutex};
+
+use super::camera::Projection;
+use super::composite::PartialImage;
+use super::renderer::RenderSettings;
+use crate::brick::cache::{ByteLru, Weigh};
+use crate::brick::Brick;
+use crate::tsp::Kind;
+
+impl RenderSettings {
+    /// A hash of every field, so that cached images are only reused under equal settings.
+    pub(super) fn key(&self) -> u64 {
+        let mut h = DefaultHasher::new();
+        (self.width, self.height).hash(&mut h);
+        let c = &self.camera;
+        for v in c.position.iter().chain(&c.look_at).chain(&c.up) {
+            v.to_bits().hash(&mut h);
+        }
+        match c.projection {
+            Projection::Orthographic { height } => (0u8, height.map(f64::to_bits)).hash(&mut h),
+            Projection::Perspective { fov } => (1u8, fov.to_bits()).hash(&mut h),
+        }
+        let t = &self.transfer;
+        for c in t.colors.iter().flatten() {
+            c.to_bits().hash(&mut h);
+        }
+        t.range.map(|r| r.map(f64::to_bits)).hash(&mut h);
+        t.scale.hash(&mut h);
+        for p in t.opacity.iter().flatten() {
+            p.to_bits().hash(&mut h);
+        }
+        self.step.to_bits().hash(&mut h);
+        self.shading.map(|s| [s.ambient, s.diffuse, s.specular, s.shininess].map(f32::to_bits)).hash(&mut h);
+        self.termination.to_bits().hash(&mut h);
+        h.finish()
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub(super) enum CacheKey {
+    Brick {
+        leaf: u32,
+        step: u32,
+    },
+    /// (node, DATA, a) stores b = a: a DATA image depends on step a only.
+    Image {
+        settings: u64,
+        node: u32,
+        kind: Kind,
+        a: u32,
+        b: u32,
+    },
+}
+
+pub(super) enum Cached {
+    Brick(Brick),
+    Image(PartialImage),
+}
+
+impl Weigh for Cached {
+    fn bytes(&self) -> usize {
+        match self {
+            Cached::Brick(b) => b.bytes(),
+            Cached::Image(i) => i.bytes(),
+        }
+    }
+}
+
+pub(super) type SharedCache = Arc<Mutex<ByteLru<CacheKey, Cached>>>;
+
+pub(super) fn lock(cache: &Mutex<ByteLru<CacheKey, Cached>>) -> std::sync::MutexGuard<'_, ByteLru<CacheKey, Cached>> {
+    // A panic while holding the lock leaves a consistent cache (every operation completes its
+    // accounting before returning), so a poisoned lock is safe to reuse.
+    cache.lock().unwrap_or_else(|e| e.into_inner())
+}

@@ -5,9 +5,12 @@ in ``docs/store.md``).
   the store are bit-equal to frames rendered from memory;
 * the format: zarr-python alone puts the field back together exactly (the snippet of
   ``docs/store.md``, run in a process that never imports tspvol), the bricks hold the
-  documented ghost voxels, the metadata is all there, ``Tree.to_dask`` is the same array;
+  documented ghost voxels (so do the bricks of a tree in memory, by the layout the core
+  reports), the metadata is all there, ``Tree.to_dask`` is the same array;
 * atomic writes: a build killed with SIGKILL, a bad step, a KeyboardInterrupt from a reader
-  leave no store at the target; rebuilding replaces a store; other folders are refused;
+  leave no store at the target; rebuilding replaces a store; other folders are refused; what
+  killed builds leave beside the target is removed by the next build, unless their process
+  still runs;
 * damage: a corrupted or missing brick chunk fails the frame that needs it (naming the leaf
   and step) and no other; a truncated or edited store fails ``open`` naming what is wrong;
 * out of core: a renderer with a budget of a few bricks renders the same frames while its
@@ -253,7 +256,9 @@ def test_zarr_python_alone_reads_the_field_back(tmp_path, dtype):
     edges = [tuple(np.diff(np.r_[0:n:BRICK, n]).tolist()) for n in data.shape[1:]]
     assert lazy.chunks == ((1,) * data.shape[0], *edges)  # one block per brick and step
     assert np.array_equal(lazy.compute(), expected)
-    assert np.array_equal(build(data).to_dask().compute(), expected)
+    in_memory = build(data).to_dask()
+    assert in_memory.chunks == lazy.chunks
+    assert np.array_equal(in_memory.compute(), expected)
 
 
 def test_the_docs_show_the_tested_snippet():
@@ -299,6 +304,30 @@ def test_bricks_tables_and_ghosts_follow_the_documented_layout(shock_store):
     assert stats.shape == (len(nodes["node"]), S, 5)
     for i, c in enumerate(("mean", "spatial_error", "temporal_error", "min", "max")):
         assert np.array_equal(stats[..., i].ravel(), s[c])
+
+
+def test_the_bricks_of_a_tree_in_memory_follow_the_same_layout(shock_store):
+    """The layout the core reports (each leaf's own box and the index of its first own voxel
+    in the brick) is the documented one, and the bricks a tree holds in memory follow it like
+    the store's chunks."""
+    data, memory, _ = shock_store
+    nodes = memory.nodes()
+    leaves = np.flatnonzero(nodes["leaf"])
+    layout = memory._core.brick_layout()
+    for c in ("x0", "x1", "y0", "y1", "z0", "z1"):
+        assert np.array_equal(layout[c], nodes[c][leaves]), c
+    for c in ("ox", "oy", "oz"):
+        assert np.all(layout[c] == 1), c  # one ghost voxel below (docs/store.md)
+    padded = np.pad(data, ((0, 0), (1, 2), (1, 2), (1, 2)), mode="edge")
+    for leaf in range(len(leaves)):
+        x0, x1, y0, y1, z0, z1 = (int(layout[c][leaf]) for c in ("x0", "x1", "y0", "y1", "z0", "z1"))
+        for t in (0, data.shape[0] - 1):
+            assert np.array_equal(memory._core.read_brick(leaf, t), padded[t, z0:z1 + 3, y0:y1 + 3, x0:x1 + 3]), (leaf, t)
+    for bad in ((len(leaves), 0), (-1, 0)):
+        with pytest.raises(E.ParameterError, match="leaf"):
+            memory._core.read_brick(*bad)
+    with pytest.raises(E.StepOutOfRangeError):
+        memory._core.read_brick(0, data.shape[0])
 
 
 # --------------------------------------------------------------------------- atomic writes
@@ -373,6 +402,22 @@ def test_a_second_build_of_the_same_path_leaves_the_first_alone(tmp_path):
     assert proc.returncode == 0 and "finished" in out, err[-2000:]
     assert tspvol.open(path).shape == (12, 24, 24, 24)
     assert leftovers(path) == []
+
+
+def test_a_store_left_aside_by_a_killed_build_is_removed_once_a_new_one_is_in_place(tmp_path):
+    """A build killed between its two renames leaves the previous store as
+    ``<path>.old-<pid>``; the next build removes it after its own store is in place, and
+    leaves those of processes that still run."""
+    path = str(tmp_path / "s.tsp")
+    build(series(2, 9, 10, 21), path)
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    shutil.copytree(path, f"{path}.old-{dead.pid}")
+    os.makedirs(f"{path}.old-{os.getppid()}")  # a live process (pytest's parent)
+    data = series(3, 9, 10, 21, seed=5)
+    build(data, path)
+    assert leftovers(path) == [f"{path}.old-{os.getppid()}"]
+    assert np.array_equal(tspvol.open(path).read_step(2), data[2])
 
 
 class NanAtStep2:
@@ -527,6 +572,9 @@ def test_a_corrupted_or_missing_brick_fails_only_the_frames_that_need_it(shock_s
         r.render(bad)
     with pytest.raises(E.StoreError, match="corrupted"):
         tree.read_step(bad)
+    with pytest.raises(E.StoreError, match=rf"leaf {leaf} at step {bad}\b.*corrupted"):
+        tree.to_dask()[bad].compute()
+    assert np.array_equal(tree.to_dask()[bad - 1].compute(), data[bad - 1])
     with pytest.raises(E.StoreError, match="corrupted"):
         r.render_reference(bad)
     for t in range(data.shape[0]):

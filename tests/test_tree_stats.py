@@ -427,3 +427,48 @@ def test_dtype_inputs_use_float32_conversion(label, make, metric):
         atol = 1e-12 * scale if c == "mean" else 1e-12
         ok = isclose_err(stats[c][key], ref_stats[c][rkey], rtol=1e-12, atol=atol)
         assert ok.all(), f"{c} differs from the float32 build"
+
+
+# --------------------------------------------------------------------------- voxels held once
+class CountingReader:
+    """A reader that records which steps were read, and hands out each step once."""
+
+    def __init__(self, data):
+        self.data, self.shape, self.dtype = data, data.shape, data.dtype
+        self.reads = []
+
+    def read_step(self, t):
+        self.reads.append(t)
+        return self.data[t].copy()
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.int16])
+def test_an_in_memory_tree_keeps_no_reference_to_its_input(dtype):
+    """The tree's voxels are its own padded bricks: the input array can be collected once the
+    tree is built, and every step still reads back exactly (in float32)."""
+    import gc
+    import weakref
+
+    source = (get_data("signed_T5") * 100).astype(dtype)  # odd grid: short bricks on every axis
+    expected = source.astype(np.float32)
+    array = source.copy()
+    alive = weakref.ref(array)
+    tree = tspvol.build(array, brick=8, metric="range", spacing=(0.5, 1.0, 2.0), progress=False)
+    del array
+    gc.collect()
+    assert alive() is None, "the tree holds its input"
+    for t in range(expected.shape[0]):
+        assert np.array_equal(tree.read_step(t), expected[t])
+    assert np.array_equal(tree.to_dask().compute(), expected)
+    check_tree_against_oracle(tree, expected, "range")
+
+
+def test_a_reader_is_read_one_step_at_a_time_into_the_same_tree():
+    data = get_data("pos_T7")
+    reader = CountingReader(data)
+    tree = tspvol.build(reader, brick=16, metric="cov", progress=False)
+    assert reader.reads == list(range(data.shape[0]))
+    _, stats = tables(tree)
+    _, from_array = tables(get_tree("pos_T7", 16, "cov"))
+    for c in STATS_COLS:
+        assert np.array_equal(stats[c], from_array[c]), c

@@ -19,3 +19,27 @@ pub mod tsp;
 pub mod volume;
 
 pub use error::{Error, Result};
+
+#[cfg(test)]
+mod layers {
+    /// Each module uses only the modules before it in `ORDER` (and `error`, `stats`).
+    #[test]
+    fn modules_depend_only_on_the_layers_below() {
+        const ORDER: [&str; 5] = ["volume", "brick", "tsp", "store", "render"];
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
+        for (level, module) in ORDER.iter().enumerate() {
+            let mut files = vec![root.join(module)];
+            while let Some(path) = files.pop() {
+                if path.is_dir() {
+                    files.extend(std::fs::read_dir(&path).unwrap().map(|e| e.unwrap().path()));
+                    continue;
+                }
+                let text = std::fs::read_to_string(&path).unwrap();
+                for above in &ORDER[level + 1..] {
+                    let uses = format!("crate::{above}");
+                    assert!(!text.contains(&uses), "{} uses {uses}: {module} must not depend on it", path.display());
+                }
+            }
+        }
+    }
+}

@@ -1,12 +1,14 @@
-//! Bricks held in memory: the padded brick of every (leaf, step), cut once from the input
-//! while a tree is built and kept as the tree's only copy of its voxels. Ghosts make this
-//! `(B + 3)^3 / B^3` of the data for a grid of whole bricks of side B (1.31 at B = 32).
+//! Brick sources in memory: `MemoryBricks`, the padded brick of every (leaf, step), cut once
+//! from the input while a tree is built and kept as the tree's only copy of its voxels (ghosts
+//! make this `(B + 3)^3 / B^3` of the data for a grid of whole bricks of side B: 1.31 at
+//! B = 32); and `StepBricks`, bricks cut on demand from a series held elsewhere.
 
+use std::ops::Deref;
 use std::sync::OnceLock;
 
 use super::{Brick, BrickSink, BrickSource, Layout};
 use crate::error::{Error, Result};
-use crate::volume::Grid;
+use crate::volume::{Grid, StepSource};
 
 pub struct MemoryBricks {
     grid: Grid,
@@ -74,11 +76,65 @@ impl BrickSource for MemoryBricks {
     }
 }
 
+/// Bricks cut on demand from a step source held by `S`: owned (`Arc<MemorySeries>`) or
+/// borrowed (`&dyn StepSource`). Nothing is copied ahead; each brick is cut when asked for.
+pub struct StepBricks<S> {
+    series: S,
+    layout: Layout,
+}
+
+impl<S> StepBricks<S>
+where
+    S: Deref + Send + Sync,
+    S::Target: StepSource,
+{
+    pub fn new(series: S, layout: Layout) -> Result<StepBricks<S>> {
+        if series.grid().dims != layout.dims {
+            return Err(Error::Shape(format!(
+                "the layout's grid {:?} is not the series' grid {:?} (x, y, z)",
+                layout.dims,
+                series.grid().dims
+            )));
+        }
+        Ok(StepBricks { series, layout })
+    }
+}
+
+impl<S> BrickSource for StepBricks<S>
+where
+    S: Deref + Send + Sync,
+    S::Target: StepSource,
+{
+    fn grid(&self) -> &Grid {
+        self.series.grid()
+    }
+
+    fn steps(&self) -> usize {
+        self.series.steps()
+    }
+
+    fn layout(&self) -> &Layout {
+        &self.layout
+    }
+
+    fn brick(&self, leaf: usize, step: usize) -> Result<(Brick, usize)> {
+        let brick = Brick::cut(&*self.series, step, self.layout.leaf(leaf)?)?;
+        let bytes = brick.data.len() * std::mem::size_of::<f32>();
+        Ok((brick, bytes))
+    }
+
+    fn step(&self, step: usize) -> Result<Vec<f32>> {
+        let grid = self.series.grid();
+        let mut values = vec![0.0; grid.voxels()];
+        self.series.read_clamped(step, [0; 3], grid.dims, &mut values)?;
+        Ok(values)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::brick::tests::layout;
-    use crate::brick::StepBricks;
     use crate::volume::MemorySeries;
 
     #[test]

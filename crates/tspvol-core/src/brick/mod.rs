@@ -8,9 +8,7 @@
 pub mod cache;
 pub mod memory;
 
-pub use memory::MemoryBricks;
-
-use std::ops::Deref;
+pub use memory::{MemoryBricks, StepBricks};
 
 use rayon::prelude::*;
 
@@ -193,61 +191,6 @@ pub trait BrickSource: Send + Sync {
 /// from many threads at once, each (leaf, step) once.
 pub trait BrickSink: Sync {
     fn put(&self, leaf: usize, step: usize, brick: Brick) -> Result<()>;
-}
-
-/// Bricks cut on demand from a step source held by `S`: owned (`Arc<MemorySeries>`) or
-/// borrowed (`&dyn StepSource`). Nothing is copied ahead; each brick is cut when asked for.
-pub struct StepBricks<S> {
-    series: S,
-    layout: Layout,
-}
-
-impl<S> StepBricks<S>
-where
-    S: Deref + Send + Sync,
-    S::Target: StepSource,
-{
-    pub fn new(series: S, layout: Layout) -> Result<StepBricks<S>> {
-        if series.grid().dims != layout.dims {
-            return Err(Error::Shape(format!(
-                "the layout's grid {:?} is not the series' grid {:?} (x, y, z)",
-                layout.dims,
-                series.grid().dims
-            )));
-        }
-        Ok(StepBricks { series, layout })
-    }
-}
-
-impl<S> BrickSource for StepBricks<S>
-where
-    S: Deref + Send + Sync,
-    S::Target: StepSource,
-{
-    fn grid(&self) -> &Grid {
-        self.series.grid()
-    }
-
-    fn steps(&self) -> usize {
-        self.series.steps()
-    }
-
-    fn layout(&self) -> &Layout {
-        &self.layout
-    }
-
-    fn brick(&self, leaf: usize, step: usize) -> Result<(Brick, usize)> {
-        let brick = Brick::cut(&*self.series, step, self.layout.leaf(leaf)?)?;
-        let bytes = brick.data.len() * std::mem::size_of::<f32>();
-        Ok((brick, bytes))
-    }
-
-    fn step(&self, step: usize) -> Result<Vec<f32>> {
-        let grid = self.series.grid();
-        let mut values = vec![0.0; grid.voxels()];
-        self.series.read_clamped(step, [0; 3], grid.dims, &mut values)?;
-        Ok(values)
-    }
 }
 
 #[cfg(test)]

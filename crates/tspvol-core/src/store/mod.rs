@@ -49,6 +49,11 @@ fn open_fs(path: &Path) -> Result<Arc<FilesystemStore>> {
     FilesystemStore::new(path).map(Arc::new).map_err(|e| store_err(path, "cannot open the store", e))
 }
 
+/// The codec chain of every array: bytes (little endian) -> zstd level 3 -> crc32c.
+fn codecs() -> Vec<Arc<dyn zarrs::array::codec::api::BytesToBytesCodecTraits>> {
+    vec![Arc::new(zarrs::array::codec::ZstdCodec::new(3, false)), Arc::new(zarrs::array::codec::Crc32cCodec::new())]
+}
+
 /// Side of a brick chunk: the largest padded brick.
 fn chunk_side(brick: usize) -> usize {
     brick + GHOST_LO + GHOST_HI
@@ -116,10 +121,7 @@ where
 {
     let array =
         ArrayBuilder::new(shape.clone(), shape.iter().map(|&s| s.max(1)).collect::<Vec<_>>(), T::data_type(), T::FILL)
-            .bytes_to_bytes_codecs(vec![
-                Arc::new(zarrs::array::codec::ZstdCodec::new(3, false)),
-                Arc::new(zarrs::array::codec::Crc32cCodec::new()),
-            ])
+            .bytes_to_bytes_codecs(codecs())
             .dimension_names(dims.to_vec().into())
             .build(fs.clone(), name)
             .map_err(|e| store_err(path, format!("cannot create {name}"), e))?;
@@ -195,10 +197,7 @@ fn create_bricks(
         // value must be one that data never holds: NaN (the build refuses it).
         f32::NAN,
     )
-    .bytes_to_bytes_codecs(vec![
-        Arc::new(zarrs::array::codec::ZstdCodec::new(3, false)),
-        Arc::new(zarrs::array::codec::Crc32cCodec::new()),
-    ])
+    .bytes_to_bytes_codecs(codecs())
     .dimension_names(["leaf", "t", "z", "y", "x"].into())
     .build(fs.clone(), "/bricks")
     .map_err(|e| store_err(path, "cannot create the bricks array", e))?;

@@ -261,6 +261,28 @@ def test_zarr_python_alone_reads_the_field_back(tmp_path, dtype):
     assert np.array_equal(in_memory.compute(), expected)
 
 
+def test_the_dask_array_of_a_store_computes_in_another_process(shock_store, tmp_path):
+    """Pickled (as a distributed scheduler sends it), the array names its store; a process
+    that unpickles it opens the store and reads the same voxels. One of a tree in memory
+    refuses to be pickled rather than copy its voxels."""
+    import pickle
+
+    data, memory, path = shock_store
+    with open(tmp_path / "lazy.pkl", "wb") as f:
+        pickle.dump(tspvol.open(path).to_dask()[1:3], f)
+    script = textwrap.dedent(f"""
+        import pickle
+        import numpy as np
+        with open({str(tmp_path / "lazy.pkl")!r}, "rb") as f:
+            lazy = pickle.load(f)
+        np.save({str(tmp_path / "steps.npy")!r}, lazy.compute())
+    """)
+    subprocess.run([sys.executable, "-c", script], check=True, cwd=str(tmp_path), timeout=120)
+    assert np.array_equal(np.load(tmp_path / "steps.npy"), data[1:3])
+    with pytest.raises(E.InputTypeError, match="in memory"):
+        pickle.dumps(memory.to_dask())
+
+
 def test_the_docs_show_the_tested_snippet():
     with open(os.path.join(ROOT, "docs", "store.md")) as f:
         assert READ_FIELD in f.read()

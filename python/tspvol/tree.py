@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import functools
 import json
 import numbers
 import os
@@ -92,33 +93,24 @@ class Tree:
     def to_dask(self):
         """The series as a lazy ``(T, nz, ny, nx)`` float32 dask array, one block per brick and
         step, each read through the tree's bricks when computed (from the store's chunks, or
-        the bricks held in memory)."""
+        the bricks held in memory). The array of a store can be sent to other processes (a
+        distributed cluster): each opens the store itself."""
         import dask.array as da
 
         layout = self._core.brick_layout()
-        T, nz, ny, nx = self.shape
-        # The leaves tile the grid on a lattice: their low corners give the block edges.
-        edges = [np.unique(np.r_[layout[f"{a}0"], n]) for a, n in (("z", nz), ("y", ny), ("x", nx))]
-        leaf_at = {
-            tuple(int(np.searchsorted(e, layout[f"{a}0"][leaf])) for e, a in zip(edges, "zyx")): leaf
-            for leaf in range(len(layout["x0"]))
-        }
-        own = {
-            leaf: tuple(
-                slice(int(layout[f"o{a}"][leaf]), int(layout[f"o{a}"][leaf] + layout[f"{a}1"][leaf] - layout[f"{a}0"][leaf]))
-                for a in "zyx"
-            )
-            for leaf in leaf_at.values()
-        }
-        core = self._core
-
-        def block(block_info=None):
-            t, *at = block_info[None]["chunk-location"]
-            leaf = leaf_at[tuple(at)]
-            return core.read_brick(leaf, t)[own[leaf]][np.newaxis]
-
+        T, *grid = self.shape
+        # The leaves tile the grid on a lattice: their low corners and the grid's end are the
+        # block edges along each axis.
+        edges = [np.unique(np.r_[layout[f"{a}0"], n]) for a, n in zip("zyx", grid)]
+        blocks = {}
+        for leaf in range(len(layout["x0"])):
+            at = tuple(int(np.searchsorted(e, layout[f"{a}0"][leaf])) for a, e in zip("zyx", edges))
+            first = [int(layout[f"o{a}"][leaf]) for a in "zyx"]
+            size = [int(layout[f"{a}1"][leaf] - layout[f"{a}0"][leaf]) for a in "zyx"]
+            blocks[at] = (leaf, tuple(slice(o, o + n) for o, n in zip(first, size)))
         chunks = ((1,) * T, *(tuple(np.diff(e).tolist()) for e in edges))
-        return da.map_blocks(block, chunks=chunks, dtype=np.float32, meta=np.empty((0, 0, 0, 0), np.float32))
+        read = _BrickBlocks(self._core, self._path, blocks)
+        return da.map_blocks(read, chunks=chunks, dtype=np.float32, meta=np.empty((0, 0, 0, 0), np.float32))
 
     @property
     def shape(self) -> tuple[int, int, int, int]:
@@ -210,6 +202,37 @@ class Tree:
             f"<tspvol.Tree shape={s['shape']} brick={s['brick']} metric={s['metric']!r} "
             f"nodes={s['nodes']} leaves={s['leaves']} ({s['tree_percent_of_data']:.2f}% of data)>"
         )
+
+
+class _BrickBlocks:
+    """The blocks of ``Tree.to_dask``: block (t, z, y, x) is the own voxels of one leaf's brick
+    at step t, read through the core. Pickled, it is the store's path and the block table; a
+    process that unpickles it opens the store once."""
+
+    def __init__(self, core, path, blocks):
+        self._core, self._path, self._blocks = core, path, blocks
+
+    def __call__(self, block_info=None):
+        t, *at = block_info[None]["chunk-location"]
+        leaf, own = self._blocks[tuple(at)]
+        return self._core.read_brick(leaf, t)[own][np.newaxis]
+
+    def __getstate__(self):
+        if self._path is None:
+            raise InputTypeError(
+                "the dask array of a tree built in memory cannot leave its process; build the tree with a path"
+            )
+        return {"path": self._path, "blocks": self._blocks}
+
+    def __setstate__(self, state):
+        self._path, self._blocks = state["path"], state["blocks"]
+        self._core = _opened(self._path)
+
+
+@functools.lru_cache(maxsize=8)
+def _opened(path: str):
+    """The core tree of the store at ``path``, opened once per process."""
+    return _core.CoreTree.open(path)[0]
 
 
 def _step(t: Any) -> int:

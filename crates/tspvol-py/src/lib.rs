@@ -197,10 +197,28 @@ impl CoreTree {
     }
 }
 
-/// A build in progress: its bricks go to memory or to a store.
+/// A build in progress: its bricks go to memory or to a store. (One per build: the size of
+/// the store variant does not matter.)
+#[allow(clippy::large_enum_variant)]
 enum Writer {
     Memory(MemoryWriter),
     Store(StoreWriter),
+}
+
+impl Writer {
+    fn grid(&self) -> &Grid {
+        match self {
+            Writer::Memory(w) => w.grid(),
+            Writer::Store(w) => w.grid(),
+        }
+    }
+
+    fn write_step(&mut self, t: usize, values: &[f32]) -> tspvol_core::Result<()> {
+        match self {
+            Writer::Memory(w) => w.write_step(t, values),
+            Writer::Store(w) => w.write_step(t, values),
+        }
+    }
 }
 
 /// Builds a tree step by step, into memory (`path` None) or into a store at `path` (written
@@ -249,10 +267,7 @@ impl CoreTreeWriter {
     fn write_step(&mut self, py: Python<'_>, t: usize, values: PyReadonlyArrayDyn<'_, f32>) -> PyResult<()> {
         let writer = self.writer()?;
         let shape = values.shape();
-        let [nx, ny, nz] = match writer {
-            Writer::Memory(w) => w.grid().dims,
-            Writer::Store(w) => w.grid().dims,
-        };
+        let [nx, ny, nz] = writer.grid().dims;
         if shape != [nz, ny, nx] {
             return Err(to_py(tspvol_core::Error::Shape(format!(
                 "step {t} has shape {shape:?}, the series has (nz, ny, nx) = ({nz}, {ny}, {nx})"
@@ -261,11 +276,7 @@ impl CoreTreeWriter {
         let data = values.as_slice().map_err(|e| {
             to_py(tspvol_core::Error::parameter("step", format!("{t} is not a C-contiguous float32 array: {e}")))
         })?;
-        py.detach(|| match writer {
-            Writer::Memory(w) => w.write_step(t, data),
-            Writer::Store(w) => w.write_step(t, data),
-        })
-        .map_err(to_py)
+        py.detach(|| writer.write_step(t, data)).map_err(to_py)
     }
 
     /// Computes the statistics; a store also gets its tables and its metadata (the JSON object

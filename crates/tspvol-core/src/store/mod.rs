@@ -15,6 +15,8 @@
 //! - the group's attribute `tspvol`: format, version, shape, spacing, origin, brick, metric,
 //!   dtype, value range, source, and `complete: true`, written last.
 //!
+//! This file holds the format (creating its arrays, writing and checking its tables and
+//! metadata, `open`) and `StoreSource`, the store's bricks; beside it:
 //! - `writer`: a build into a store (`StoreWriter`), step by step, one step in memory at a
 //!   time, then the statistics computed by reading each leaf's bricks back;
 //! - `lifecycle`: where a build writes (`<path>.partial-<pid>`) and how the finished store

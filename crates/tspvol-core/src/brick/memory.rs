@@ -38,17 +38,14 @@ impl MemoryBricks {
         }
         Ok(&self.bricks[step * self.layout.len() + leaf])
     }
-
-    /// Bytes of the bricks held.
-    pub fn bytes(&self) -> usize {
-        self.bricks.iter().filter_map(OnceLock::get).map(Brick::bytes).sum()
-    }
 }
 
 impl BrickSink for MemoryBricks {
     fn put(&self, leaf: usize, step: usize, brick: Brick) -> Result<()> {
         let (_, dims) = self.layout.leaf(leaf)?.padded();
-        debug_assert_eq!(brick.dims, dims);
+        if brick.dims != dims {
+            return Err(Error::Shape(format!("the brick of leaf {leaf} is {:?}, its box needs {dims:?}", brick.dims)));
+        }
         self.slot(leaf, step)?
             .set(brick)
             .map_err(|_| Error::parameter("build", format!("the brick of leaf {leaf} at step {step} was put twice")))

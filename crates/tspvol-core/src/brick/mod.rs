@@ -198,7 +198,7 @@ mod tests {
     use super::*;
     use crate::volume::MemorySeries;
 
-    /// Leaves of side 4 over a 9 x 6 x 7 grid (short bricks at the far faces).
+    /// Leaves on a lattice of side `side` over `dims` (short ones at the far faces).
     pub(crate) fn layout(dims: [usize; 3], side: usize) -> Layout {
         let cuts = |n: usize| (0..n).step_by(side).map(move |lo| (lo, (lo + side).min(n)));
         let mut leaves = Vec::new();
@@ -230,9 +230,16 @@ mod tests {
             assert_eq!(assembled, s.step(t));
             assert_eq!(bricks.step(t).unwrap(), s.step(t));
         }
-        // A layout that is not a lattice in z is assembled as one slab, to the same values.
-        let mut odd = lay.clone();
-        odd.leaves.swap(0, 5);
+        // Leaves whose z ranges overlap without matching are assembled as one slab.
+        let odd = Layout {
+            dims,
+            leaves: vec![
+                LeafBox { lo: [0, 0, 0], hi: [5, 6, 7] },
+                LeafBox { lo: [5, 0, 0], hi: [9, 6, 3] },
+                LeafBox { lo: [5, 0, 3], hi: [9, 6, 7] },
+            ],
+        };
+        assert_eq!(odd.z_slabs().len(), 1);
         assert_eq!(odd.assemble(|leaf| Brick::cut(&s, 1, &odd.leaves[leaf])).unwrap(), s.step(1));
     }
 

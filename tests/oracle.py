@@ -83,9 +83,12 @@ def _as_f64_block(data, x0, x1, y0, y1, z0, z1, a, b):
 
 
 def data_range(data):
-    """R = max - min of the whole data set (float32 values, difference in float64)."""
+    """R = max - min of the whole data set's finite values (float32 values, difference in
+    float64); 0 when every value is missing (NaN)."""
     arr = np.asarray(data).astype(np.float32)
-    return float(np.float64(arr.max()) - np.float64(arr.min()))
+    if np.isnan(arr).all():
+        return 0.0
+    return float(np.float64(np.nanmax(arr)) - np.float64(np.nanmin(arr)))
 
 
 def _ratio(num, den):
@@ -108,16 +111,25 @@ def node_span_stats(data, x0, x1, y0, y1, z0, z1, a, b, metric, R=None):
     Returns a dict with ``mean, spatial_error, temporal_error, min, max`` (floats).
     """
     blk = _as_f64_block(data, x0, x1, y0, y1, z0, z1, a, b)
-    mean = float(blk.mean())
-    s = float(blk.std())  # population (ddof=0), two-pass in numpy
-    vmin = float(blk.min())
-    vmax = float(blk.max())
-    # per-voxel moments over the span's steps (axis 0)
-    m_i = blk.mean(axis=0)
-    s_i = blk.std(axis=0)
+    # DESIGN.md's missing voxels: statistics over the finite voxels; none is an empty
+    # (node, span); some missing makes the spatial error +inf; a voxel missing at every step
+    # of the span is left out of the temporal error, one missing at some steps makes it +inf.
+    finite = ~np.isnan(blk)
+    if not finite.any():
+        return {"mean": np.nan, "spatial_error": 0.0, "temporal_error": 0.0, "min": np.nan, "max": np.nan}
+    values = blk[finite]
+    mean = float(values.mean())
+    s = float(values.std())  # population (ddof=0), two-pass in numpy
+    vmin = float(values.min())
+    vmax = float(values.max())
+    present = finite.all(axis=0)
+    partly = finite.any(axis=0) & ~present
+    # per-voxel moments over the span's steps (axis 0), of the voxels present at every step
+    m_i = blk[:, present].mean(axis=0)
+    s_i = blk[:, present].std(axis=0)
     if metric == "cov":
         spatial = float(_ratio(s, abs(mean)))
-        temporal = float(_ratio(s_i, np.abs(m_i)).mean())
+        temporal = float(_ratio(s_i, np.abs(m_i)).mean()) if present.any() else 0.0
     elif metric == "range":
         if R is None:
             raise ValueError('metric "range" needs R (the whole data set\'s max - min)')
@@ -127,9 +139,13 @@ def node_span_stats(data, x0, x1, y0, y1, z0, z1, a, b, metric, R=None):
             temporal = 0.0
         else:
             spatial = s / R
-            temporal = float(s_i.mean()) / R
+            temporal = float(s_i.mean()) / R if present.any() else 0.0
     else:
         raise ValueError(f"unknown metric {metric!r}")
+    if not finite.all():
+        spatial = np.inf
+    if partly.any():
+        temporal = np.inf
     return {
         "mean": mean,
         "spatial_error": spatial,
@@ -327,6 +343,6 @@ def isclose_err(actual, expected, rtol=1e-7, atol=1e-12):
     with np.errstate(invalid="ignore"):
         close = np.abs(actual - expected) <= atol + rtol * np.abs(expected)
     ok &= np.where(fin, close, True)
-    ok &= ~np.isnan(actual)
+    ok &= ~np.isnan(actual) & ~np.isnan(expected)
     return ok
 

@@ -119,10 +119,11 @@ def _bad_voxel_message(msg, t, z, y, x):
     assert re.search(rf"\b{z}\b\D+\b{y}\b\D+\b{x}\b", rest), f"{msg!r} does not name voxel (z={z}, y={y}, x={x})"
 
 
-@pytest.mark.parametrize("value", [np.nan, np.inf, -np.inf])
+@pytest.mark.parametrize("value", [np.inf, -np.inf])
 @pytest.mark.parametrize("where", [(2, 5, 7, 11), (0, 0, 0, 0), (T - 1, NZ - 1, NY - 1, NX - 1), (1, 12, 3, 19)])
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])
 def test_non_finite_input_names_step_and_voxel(value, where, dtype, data, tree, renderer, baseline):
+    """Inf is refused naming its step and voxel; NaN is a missing voxel (DESIGN.md)."""
     bad = data.astype(dtype)
     bad[where] = value
     with pytest.raises(E.NonFiniteError) as ei:
@@ -134,10 +135,11 @@ def test_non_finite_input_names_step_and_voxel(value, where, dtype, data, tree, 
 
 def test_non_finite_reports_the_first_bad_voxel(data):
     bad = data.copy()
-    bad[2, 0, 0, 0] = np.nan
+    bad[2, 0, 0, 0] = -np.inf
     bad[1, 9, 4, 6] = np.inf
-    bad[1, 3, 8, 2] = np.nan  # first in (t, z, y, x) order
-    bad[1, 3, 10, 1] = np.nan
+    bad[1, 3, 8, 2] = -np.inf  # first in (t, z, y, x) order
+    bad[1, 3, 10, 1] = np.inf
+    bad[0, 1, 1, 1] = np.nan  # a missing voxel, before them all, is a value
     with pytest.raises(E.NonFiniteError) as ei:
         tspvol.build(bad, brick=8, progress=False)
     _bad_voxel_message(check(ei, E.NonFiniteError, ValueError), 1, 3, 8, 2)
@@ -207,11 +209,24 @@ def test_negative_brick_size(brick, data):
     check(ei, E.ParameterError, ValueError, "brick", str(brick))
 
 
-@pytest.mark.parametrize("brick", [8.0, "8", None])
+@pytest.mark.parametrize("brick", [8.0, "8", True])
 def test_brick_of_wrong_type(brick, data):
     with pytest.raises(E.InputTypeError) as ei:
         tspvol.build(data, brick=brick, progress=False)
     check(ei, E.InputTypeError, TypeError, "brick")
+
+
+@pytest.mark.parametrize("dims,want", [((64, 64, 64), 16), ((512, 64, 64), 32), ((30, 20, 10), 8), ((40, 130, 33), 16), ((17, 130, 33), 8)])
+def test_brick_none_is_the_largest_giving_64_leaves(dims, want):
+    """DESIGN.md: the largest power of two from 8 to 32 with at least 64 leaves (8 if none)."""
+    nx, ny, nz = dims
+    tree = tspvol.build(np.zeros((1, nz, ny, nx), np.float32), progress=False)
+    leaves = int(tree.nodes()["leaf"].sum())
+    assert tree.brick == want
+    assert leaves == np.prod([-(-n // want) for n in dims])
+    bigger = [b for b in (16, 32) if b > want]
+    assert want == 8 or leaves >= 64
+    assert all(np.prod([-(-n // b) for n in dims]) < 64 for b in bigger)
 
 
 @pytest.mark.parametrize("brick", [8, 16, 32, 64, 128])

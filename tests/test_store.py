@@ -442,15 +442,16 @@ def test_a_store_left_aside_by_a_killed_build_is_removed_once_a_new_one_is_in_pl
     assert np.array_equal(tspvol.open(path).read_step(2), data[2])
 
 
-class NanAtStep2:
+class InfAtStep2:
     shape = (4, 9, 10, 21)
     dtype = np.dtype(np.float32)
-    description = "a series with NaN at step 2"
+    description = "a series with Inf at step 2"
 
     def read_step(self, t):
         step = series(4, 9, 10, 21)[t].copy()
         if t == 2:
-            step[3, 4, 5] = np.nan
+            step[1, 1, 1] = np.nan  # a missing voxel, which is a value
+            step[3, 4, 5] = np.inf
         return step
 
 
@@ -467,13 +468,14 @@ class InterruptedAt:
         return series(4, 9, 10, 21)[t]
 
 
-def _nan_array():
+def _inf_array():
     data = series(4, 9, 10, 21).copy()
-    data[2, 3, 4, 5] = np.nan
+    data[2, 1, 1, 1] = np.nan
+    data[2, 3, 4, 5] = -np.inf
     return data
 
 
-@pytest.mark.parametrize("source", [NanAtStep2, lambda: ArrayReader(_nan_array()), _nan_array], ids=["reader", "ArrayReader", "array"])
+@pytest.mark.parametrize("source", [InfAtStep2, lambda: ArrayReader(_inf_array()), _inf_array], ids=["reader", "ArrayReader", "array"])
 def test_a_bad_step_leaves_nothing(tmp_path, source):
     path = tmp_path / "bad.tsp"
     with pytest.raises(E.NonFiniteError, match=r"step 2\b") as err:
@@ -514,7 +516,7 @@ def test_rebuilding_replaces_a_store_and_a_failed_rebuild_keeps_it(tmp_path):
     assert_tables_equal(tree, build(second))
     assert leftovers(path) == []
     with pytest.raises(E.NonFiniteError):
-        build(NanAtStep2(), path)
+        build(InfAtStep2(), path)
     assert_tables_equal(tspvol.open(path), build(second))
     assert leftovers(path) == []
     assert sorted(os.listdir(tmp_path)) == ["s.tsp"]

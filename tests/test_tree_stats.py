@@ -181,12 +181,14 @@ def _bad_rows(stats, mask, col, expected, limit=5):
 
 
 def compare_with_oracle(stats, expected, data):
-    scale = max(1.0, float(np.abs(np.asarray(data, np.float32)).max()))
+    scale = max(1.0, float(np.nanmax(np.abs(np.asarray(data, np.float32)), initial=0.0)))
     for col in ("mean", "min", "max"):
         got = stats[col]
         exp = expected[col]
         atol = 1e-12 * scale if col == "mean" else 0.0
-        ok = np.isfinite(got) & (np.abs(got - exp) <= atol + 1e-9 * np.abs(exp))
+        # NaN exactly where the (node, span) is empty, close values elsewhere.
+        both_missing = np.isnan(got) & np.isnan(exp)
+        ok = both_missing | (np.isfinite(got) & (np.abs(got - exp) <= atol + 1e-9 * np.abs(exp)))
         assert ok.all(), f"{(~ok).sum()} rows differ: " + _bad_rows(stats, ok, col, exp)
     for col in ERR_COLS:
         ok = isclose_err(stats[col], expected[col], rtol=1e-7, atol=1e-12)
@@ -472,3 +474,54 @@ def test_a_reader_is_read_one_step_at_a_time_into_the_same_tree():
     _, from_array = tables(get_tree("pos_T7", 16, "cov"))
     for c in STATS_COLS:
         assert np.array_equal(stats[c], from_array[c]), c
+
+
+# --------------------------------------------------------------------------- missing voxels
+def masked_data(T=6, nz=19, ny=21, nx=27, seed=8):
+    """A positive field with missing voxels (NaN, as a land mask or a solid body): whole
+    bricks (x < 8, y < 8 at B = 8), part of a brick (one z plane of a few columns), a body
+    that appears at some steps only, and a column missing at every step but one."""
+    data = positive_data(T, (nz, ny, nx), seed=seed)
+    data[:, :, :8, :8] = np.nan  # land: whole bricks of 8
+    data[:, 11, 3:6, 12:19] = np.nan  # part of a brick
+    data[1::2, 4:9, ny - 7:ny - 1, nx - 7:nx - 1] = np.nan  # a body at odd steps only
+    data[:-1, :, ny - 4, 2] = np.nan  # missing at every step but the last
+    return data
+
+
+@pytest.mark.parametrize("B", [8, 16])
+@pytest.mark.parametrize("metric", ["cov", "range"])
+def test_missing_voxels_match_the_nan_aware_oracle(B, metric):
+    """Every (node, span) against numpy's nan-aware recomputation of DESIGN.md's rules."""
+    data = masked_data()
+    tree = tspvol.build(data, brick=B, metric=metric, spacing=(0.5, 1.0, 2.0), progress=False)
+    nodes, stats = check_tree_against_oracle(tree, data, metric)
+    empty = np.isnan(stats["mean"])
+    if B == 8:
+        assert empty.any(), "whole bricks are missing at B = 8"
+    assert np.all(stats["spatial_error"][empty] == 0) and np.all(stats["temporal_error"][empty] == 0)
+    assert np.isinf(stats["spatial_error"]).any() and np.isinf(stats["temporal_error"]).any()
+    lo, hi = tree.value_range
+    assert (lo, hi) == (np.nanmin(data), np.nanmax(data))
+
+
+def test_missing_voxels_survive_a_store(tmp_path):
+    """A store keeps missing voxels (a brick missing everywhere is written like any other)
+    and gives the same statistics and voxels as the tree in memory."""
+    data = masked_data(T=3, nz=16, ny=16, nx=16)
+    memory = tspvol.build(data, brick=8, progress=False)
+    stored = tspvol.build(data, tmp_path / "masked.tsp", brick=8, progress=False)
+    for col in ("mean", "spatial_error", "temporal_error", "min", "max"):
+        np.testing.assert_array_equal(stored.stats()[col], memory.stats()[col])
+    for t in range(3):
+        np.testing.assert_array_equal(tspvol.open(tmp_path / "masked.tsp").read_step(t), data[t])
+    chunks = list((tmp_path / "masked.tsp" / "bricks" / "c").rglob("*"))
+    assert sum(c.is_file() for c in chunks) == 3 * len(memory.nodes()["node"][memory.nodes()["leaf"]])
+
+
+def test_a_series_missing_everywhere_is_empty():
+    data = np.full((2, 9, 9, 9), np.nan, dtype=np.float32)
+    tree = tspvol.build(data, brick=8, progress=False)
+    stats = tree.stats()
+    assert np.isnan(stats["mean"]).all() and (stats["spatial_error"] == 0).all()
+    assert all(np.isnan(v) for v in tree.value_range)

@@ -205,3 +205,58 @@ def test_the_default_ramp_follows_the_quantiles():
     bin_width = (data.max() - data.min()) / 4096
     assert abs(v0 - np.quantile(data, 0.25)) <= 2 * bin_width
     assert abs(v1 - np.quantile(data, 0.995)) <= 2 * bin_width
+
+
+# --------------------------------------------------------------------------- missing voxels
+def _masked(field):
+    data = field.copy()
+    data[:, :, :8, :8] = np.nan  # whole bricks
+    data[:, 5, 10:14, 12:20] = np.nan  # part of a brick
+    data[1, 9:13, 15:19, 20:25] = np.nan  # a body at one step only
+    return data
+
+
+@pytest.mark.parametrize("mode", ["composite", "mip"])
+@pytest.mark.parametrize("shading", [False, True])
+def test_missing_voxels_render_like_the_reference(field, mode, shading):
+    """At tolerance 0 the TSP frame of masked data equals the reference march, and every
+    frame is finite (a NaN sample is transparent, a NaN gradient unlit)."""
+    data = _masked(field)
+    tree = build(data, brick=8, spacing=(1.0, 0.8, 1.2))
+    lo, hi = tree.value_range
+    # Light enough that no ray stops early, so that both renderers take the same samples.
+    tf = tspvol.TransferFunction("viridis", opacity_ramp(lo, hi, 0.005, 0.05))
+    r = tspvol.Renderer(tree, 43, 35, camera=tspvol.Camera.orbit(tree, 35, 25), transfer_function=tf,
+                        shading=shading, mode=mode)
+    for t in range(tree.steps):
+        frame, ref = r.render(t), r.render_reference(t)
+        assert np.isfinite(frame.image).all() and np.isfinite(ref.image).all()
+        assert_not_blank(ref)
+        assert max_diff(frame, ref) <= TOL
+        assert frame.stats["samples"] == ref.stats["samples"]
+    # With tolerances on, frames stay finite and mixed nodes are never drawn as their mean.
+    for t in range(tree.steps):
+        assert np.isfinite(r.render(t, 0.05, 0.1).image).all()
+
+
+def test_a_sample_reading_a_missing_voxel_is_transparent():
+    """A constant field with one missing z plane, seen straight down z with samples every
+    half voxel: the samples whose trilinear stencil reads that plane (cell z = k - 1 or k) add
+    nothing, the others composite to the closed form."""
+    nz, k_missing = 12, 6
+    data = np.full((1, nz, 5, 5), 2.0, dtype=np.float32)
+    data[0, k_missing] = np.nan
+    tree = build(data, brick=8)
+    alpha, step = 0.05, 0.5
+    tf = tspvol.TransferFunction(opacity=[(0.0, alpha)], range=(0.0, 4.0))
+    z_eye = nz + 2.25
+    cam = tspvol.Camera((2.0, 2.0, z_eye), (2.0, 2.0, 0.0), height=1.0)
+    r = tspvol.Renderer(tree, 1, 1, camera=cam, transfer_function=tf, step=step)
+    z = z_eye - step * np.arange(200)
+    inside = z[(z >= 0) & (z <= nz - 1)]
+    cell = np.minimum(np.floor(inside), nz - 2)  # the last plane's samples use cell nz - 2
+    shown = np.count_nonzero((cell != k_missing) & (cell != k_missing - 1))
+    want = 1.0 - (1.0 - (1.0 - (1.0 - alpha) ** step)) ** shown
+    for frame in (r.render(0), r.render_reference(0)):
+        assert frame.stats["samples"] == len(inside)
+        assert abs(frame.image[0, 0, 3] - want) <= 1e-6, (frame.image[0, 0, 3], want)

@@ -26,13 +26,13 @@ def _float32(array) -> np.ndarray:
 
 
 def _vector3(value: Any, what: str) -> tuple[float, float, float]:
-    try:
-        v = tuple(float(x) for x in value)
-    except TypeError:
-        raise InputTypeError(f"{what} must be three numbers (x, y, z), got {value!r}") from None
-    if len(v) != 3:
-        raise InputTypeError(f"{what} must be three numbers (x, y, z), got {len(v)}")
-    return v  # type: ignore[return-value]
+    """Three numbers (x, y, z); their values are the core's to check."""
+    if isinstance(value, (str, bytes)) or not hasattr(value, "__iter__"):
+        raise InputTypeError(f"{what} must be three numbers (x, y, z), got {value!r}")
+    v = tuple(value)
+    if len(v) != 3 or any(isinstance(x, bool) or not isinstance(x, numbers.Real) for x in v):
+        raise InputTypeError(f"{what} must be three numbers (x, y, z), got {value!r}")
+    return tuple(float(x) for x in v)  # type: ignore[return-value]
 
 
 @contextlib.contextmanager
@@ -44,7 +44,8 @@ def _progress_bar(enabled: bool, description: str, unit: str):
         return
     from tqdm.auto import tqdm
 
-    bar = tqdm(total=0, desc=description, unit=unit, leave=False)
+    # disable=None: a bar only on a terminal (or a notebook), never in logs or pipes.
+    bar = tqdm(total=0, desc=description, unit=unit, leave=False, disable=None)
 
     def update(done: int, total: int) -> None:
         if bar.total != total:
@@ -268,11 +269,15 @@ def _is_reader(data: Any) -> bool:
     return hasattr(data, "read_step") and hasattr(data, "shape")
 
 
+def _is_xarray(data: Any) -> bool:
+    return type(data).__module__.startswith("xarray.") and type(data).__name__ in ("DataArray", "Dataset")
+
+
 def build(
     data: Any,
     path: str | os.PathLike | None = None,
     *,
-    brick: int = 32,
+    brick: int | None = None,
     metric: str = "range",
     spacing: Any = None,
     origin: Any = None,
@@ -281,11 +286,14 @@ def build(
     """Builds a TSP tree from a ``(T, nz, ny, nx)`` array of any integer or float dtype, or
     from a reader (``tspvol.readers.open_reader``) that yields one step at a time.
 
-    Values are computed in float32, statistics in float64. ``brick`` is the largest leaf
-    extent per axis (a power of two from 8 to 128), ``metric`` is ``"range"`` (errors as a
-    fraction of the data range; the default) or ``"cov"`` (the paper's coefficient of
-    variation). ``spacing`` and ``origin`` place voxel (i, j, k) at ``origin + (i, j, k) *
-    spacing`` in world units (a reader's own spacing and origin are used when not given).
+    Values are computed in float32, statistics in float64; NaN marks a missing voxel (land in
+    an ocean model, a solid body in a flow), +-Inf is refused. ``brick`` is the largest leaf
+    extent per axis (a power of two from 8 to 128; None: the largest of 32, 16 and 8 that gives
+    at least 64 leaves), ``metric`` is ``"range"`` (errors as a fraction of the data range;
+    the default) or ``"cov"`` (the paper's coefficient of variation). ``spacing`` and
+    ``origin`` place voxel (i, j, k) at ``origin + (i, j, k) * spacing`` in world units (a
+    reader's own spacing and origin, or an xarray object's coordinates, are used when not
+    given).
 
     The input is read one step at a time (an array or memory map step by step, a reader
     through ``read_step``) and cut into the leaves' padded bricks. With ``path`` None the tree
@@ -295,20 +303,28 @@ def build(
     ``docs/store.md``); the store appears at ``path`` only once complete, and a failed build
     leaves nothing behind.
     """
-    if isinstance(brick, bool) or not isinstance(brick, numbers.Integral):
-        raise InputTypeError(f"brick must be an integer, got {brick!r}")
-    if not 8 <= brick <= 128:
-        raise ParameterError(f"brick: must be a power of two from 8 to 128, got {brick}")
+    if brick is not None and (isinstance(brick, bool) or not isinstance(brick, numbers.Integral)):
+        raise InputTypeError(f"brick must be an integer or None, got {brick!r}")
     if not isinstance(metric, str):
         raise InputTypeError(f"metric must be a string, got {metric!r}")
-    if metric not in ("range", "cov"):
-        raise ParameterError(f'metric: unknown metric {metric!r}; choose "range" or "cov"')
+    if not isinstance(progress, bool):
+        raise InputTypeError(f"progress must be True or False, got {progress!r}")
+    if _is_xarray(data):  # an xarray object: read (with its coordinates) like a file
+        from .readers import open_reader
+
+        data = open_reader(data)
     if _is_reader(data):
         spacing = spacing if spacing is not None else getattr(data, "spacing", None)
         origin = origin if origin is not None else getattr(data, "origin", None)
     spacing = (1.0, 1.0, 1.0) if spacing is None else _vector3(spacing, "spacing")
     origin = (0.0, 0.0, 0.0) if origin is None else _vector3(origin, "origin")
     reader, shape = _series_shape(data)
+    if brick is None:
+        brick = _core.default_brick((shape[3], shape[2], shape[1]))
+    elif not 0 < brick <= 2**16:  # beyond what usize conversion takes; the core checks the rest
+        raise ParameterError(f"brick: must be a power of two from 8 to 128, got {brick}")
+    if path is not None and not isinstance(path, (str, os.PathLike)):
+        raise InputTypeError(f"path must be a string, an os.PathLike or None, got {type(path).__name__}")
     target = None if path is None else os.path.normpath(os.fspath(path))
     # The core checks the target, writes a store atomically (docs/store.md) or keeps the
     # bricks in memory; this side reads the input one step at a time.
@@ -339,7 +355,16 @@ def _attributes(reader, data) -> dict:
     }
     times = getattr(reader, "times", None)
     if times is not None:
-        attributes["times"] = [float(v) for v in np.asarray(times)]
+        values = np.asarray(times)
+        if np.issubdtype(values.dtype, np.datetime64):
+            attributes["time_values"] = [str(v) for v in values]
+            values = (values - values[0]) / np.timedelta64(1, "s")
+            attributes["time_units"] = f"seconds since {attributes['time_values'][0]}"
+        attributes["times"] = [float(v) for v in values]
+    for key in ("name", "long_name", "units", "time_units"):
+        value = getattr(reader, key, None)
+        if value is not None and key not in attributes:
+            attributes[key] = str(value)
     return attributes
 
 

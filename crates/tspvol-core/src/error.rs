@@ -16,7 +16,7 @@ pub struct VoxelIndex {
 pub enum Error {
     /// Wrong rank, an empty axis, or a buffer whose length does not match its shape.
     Shape(String),
-    /// NaN or Inf in the input.
+    /// +-Inf in the input (NaN is a missing voxel).
     NonFinite { value: f32, at: VoxelIndex },
     /// A parameter out of its domain; `what` names the object and the parameter.
     Parameter { what: &'static str, message: String },
@@ -45,7 +45,7 @@ impl fmt::Display for Error {
             Error::NonFinite { value, at } => write!(
                 f,
                 "input holds {value} at step {}, voxel (z={}, y={}, x={}); \
-                 every value must be finite",
+                 every value must be finite, or NaN for a missing voxel",
                 at.step, at.z, at.y, at.x
             ),
             Error::Parameter { what, message } => write!(f, "{what}: {message}"),

@@ -16,11 +16,13 @@ pub struct Moments {
 impl Moments {
     pub const EMPTY: Moments = Moments { count: 0.0, mean: 0.0, m2: 0.0, min: f64::INFINITY, max: f64::NEG_INFINITY };
 
-    /// Two-pass moments of a set of values (exact mean, then squared deviations from it).
+    /// Two-pass moments of the finite values of a set (exact mean, then squared deviations from
+    /// it); NaN values (missing voxels) are left out.
     pub fn of<I>(values: I) -> Moments
     where
         I: Iterator<Item = f32> + Clone,
     {
+        let values = values.filter(|v| !v.is_nan());
         let mut count = 0.0;
         let mut sum = 0.0;
         let mut min = f64::INFINITY;

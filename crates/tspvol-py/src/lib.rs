@@ -10,7 +10,9 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 use tspvol_core::brick::{BrickSource, Layout};
-use tspvol_core::render::{Camera, Frame, Mode, Projection, RenderSettings, Renderer, Scale, Shading, TransferFunction};
+use tspvol_core::render::{
+    Camera, Frame, Mode, Projection, RenderSettings, Renderer, Scale, Shading, TransferFunction,
+};
 use tspvol_core::store::{self, StoreWriter};
 use tspvol_core::tsp::build::{BuildOptions, MemoryWriter};
 use tspvol_core::tsp::{Metric, Tree, ViewOrder};
@@ -461,6 +463,12 @@ fn check_settings(settings: SettingsArg<'_>) -> PyResult<()> {
     check().map_err(to_py)
 }
 
+/// DESIGN.md's default brick for a grid of (nx, ny, nz) voxels.
+#[pyfunction]
+fn default_brick(dims: [usize; 3]) -> usize {
+    tspvol_core::tsp::octree::default_brick(dims)
+}
+
 /// Checks a camera as far as it goes without a grid.
 #[pyfunction]
 fn check_camera(camera: CameraArg) -> PyResult<()> {
@@ -584,6 +592,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<CoreTreeWriter>()?;
     m.add_function(wrap_pyfunction!(check_settings, m)?)?;
     m.add_function(wrap_pyfunction!(check_camera, m)?)?;
+    m.add_function(wrap_pyfunction!(default_brick, m)?)?;
     m.add_function(wrap_pyfunction!(check_transfer_function, m)?)?;
     m.add("DEFAULT_MEMORY_BUDGET", tspvol_core::render::renderer::DEFAULT_MEMORY_BUDGET)?;
     m.add("DEFAULT_TERMINATION", tspvol_core::render::renderer::DEFAULT_TERMINATION)?;

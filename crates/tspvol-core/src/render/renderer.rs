@@ -261,9 +261,7 @@ impl Renderer {
         let mut stats = FrameStats { traverse_ms, ..Default::default() };
         let selected = items.len();
         let mip = self.settings.mode == Mode::Mip;
-        // A MIP pixel's value is the largest of all its samples, visible or not, so no item
-        // can be left out there.
-        let visible: Vec<Item> = items.into_iter().filter(|item| mip || !self.transparent(item)).collect();
+        let visible: Vec<Item> = items.into_iter().filter(|item| !self.skipped(item, mip)).collect();
         stats.items_skipped = (selected - visible.len()) as u64;
         for item in &visible {
             match item.kind {
@@ -328,8 +326,11 @@ impl Renderer {
         CacheKey::Image { settings: self.prepared.key, node: item.node, kind: item.kind, a: item.a, b }
     }
 
-    /// DESIGN.md's skip test: zero opacity over every value the item's samples can read.
-    fn transparent(&self, item: &Item) -> bool {
+    /// DESIGN.md's skip test: an item with no finite voxel (a NaN range) draws nothing in
+    /// either mode; in composite mode, neither does one whose every readable value has zero
+    /// opacity. A MIP pixel's value is the largest of all its samples, visible or not, so no
+    /// other item can be left out there.
+    fn skipped(&self, item: &Item, mip: bool) -> bool {
         let tree = &self.tree;
         let (lo, hi) = match item.kind {
             Kind::Mean => {
@@ -342,7 +343,10 @@ impl Renderer {
                 (lo, hi)
             }
         };
-        self.prepared.classifier.transparent(lo, hi)
+        if !(lo <= hi) {
+            return true;
+        }
+        !mip && self.prepared.classifier.transparent(lo, hi)
     }
 
     fn brick(&self, leaf: usize, step: usize, counters: &Counters) -> Result<Arc<Cached>> {

@@ -55,7 +55,10 @@ impl TransferFunction {
         }
         if let Some([lo, hi]) = self.range {
             if !(lo.is_finite() && hi.is_finite() && lo < hi) {
-                return Err(Error::parameter(what, format!("range must have low < high, both finite, got ({lo}, {hi})")));
+                return Err(Error::parameter(
+                    what,
+                    format!("range must have low < high, both finite, got ({lo}, {hi})"),
+                ));
             }
         }
         if self.scale == Scale::Log && self.range.is_some_and(|[lo, _]| lo <= 0.0) {

@@ -31,7 +31,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use serde_json::{json, Value};
-use zarrs::array::{data_type, Array, ArrayBuilder};
+use zarrs::array::{data_type, Array, ArrayBuilder, CodecOptions};
 use zarrs::filesystem::FilesystemStore;
 
 use crate::brick::{Brick, BrickSink, BrickSource, Layout, GHOST_HI, GHOST_LO};
@@ -195,8 +195,8 @@ fn create_bricks(
         vec![leaves as u64, steps as u64, side, side, side],
         vec![1, 1, side, side, side],
         data_type::float32(),
-        // A chunk equal to the fill value everywhere is not written at all, so the fill
-        // value must be one that data never holds: NaN (the build refuses it).
+        // NaN, a missing voxel. A brick missing everywhere equals the fill value; it is written
+        // all the same (`put`), so that an absent chunk always means a damaged store.
         f32::NAN,
     )
     .bytes_to_bytes_codecs(codecs())
@@ -262,8 +262,9 @@ impl BrickSink for StoreSource {
                 chunk[dst..dst + px].copy_from_slice(&brick.data[src..src + px]);
             }
         }
+        let options = CodecOptions::default().with_store_empty_chunks(true);
         self.bricks
-            .store_chunk(&[leaf as u64, step as u64, 0, 0, 0], chunk)
+            .store_chunk_opt(&[leaf as u64, step as u64, 0, 0, 0], chunk, &options)
             .map_err(|e| store_err(&self.path, format!("cannot write the brick of leaf {leaf} at step {step}"), e))
     }
 }

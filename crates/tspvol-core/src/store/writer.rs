@@ -31,6 +31,7 @@ pub struct StoreWriter {
     /// returning, so writes wait on the disk far more than on the CPU; more writers than cores
     /// keep the disk busy.
     writers: rayon::ThreadPool,
+    started: std::time::Instant,
 }
 
 impl StoreWriter {
@@ -52,7 +53,7 @@ impl StoreWriter {
             .thread_name(|i| format!("tspvol-store-writer-{i}"))
             .build()
             .map_err(|e| Error::Store(format!("cannot start the store writers: {e}")))?;
-        Ok(StoreWriter { staging, fs, builder, bricks, writers })
+        Ok(StoreWriter { staging, fs, builder, bricks, writers, started: std::time::Instant::now() })
     }
 
     pub fn grid(&self) -> &Grid {
@@ -66,13 +67,17 @@ impl StoreWriter {
     }
 
     /// Computes the statistics from the written bricks, writes the tables and the metadata
-    /// (`attributes`, a JSON object, merged in), moves the store into place and opens it
-    /// there: the tree, its bricks and its metadata as `open` gives them.
-    pub fn finish(self, attributes: Value, progress: Progress) -> Result<(Tree, StoreSource, Value)> {
-        let StoreWriter { staging, fs, builder, bricks, writers } = self;
+    /// (`attributes`, a JSON object, merged in, with `build_seconds`: from `create` to the
+    /// tables written), moves the store into place and opens it there: the tree, its bricks and
+    /// its metadata as `open` gives them.
+    pub fn finish(self, mut attributes: Value, progress: Progress) -> Result<(Tree, StoreSource, Value)> {
+        let StoreWriter { staging, fs, builder, bricks, writers, started } = self;
         drop(writers);
         let tree = builder.finish(&bricks, progress)?;
         write_tables(staging.partial(), &fs, &tree)?;
+        if let Value::Object(map) = &mut attributes {
+            map.insert("build_seconds".into(), Value::from(started.elapsed().as_secs_f64()));
+        }
         write_metadata(staging.partial(), &fs, &tree, attributes)?;
         let target = staging.commit()?;
         open(&target)

@@ -9,6 +9,13 @@
 //! sum. Spatial moments per span are the merge of the per-step brick moments. At most one
 //! per-voxel moment array per level of the time tree is alive, so memory per worker is
 //! O(brick voxels * log T) whatever the number of steps.
+//!
+//! NaN marks a missing voxel (DESIGN.md): moments are over the finite voxels; a (node, span)
+//! with no finite voxel is empty (mean, min, max NaN, both errors 0); one with both finite and
+//! missing voxels has spatial error +inf. Per voxel the count of finite steps is kept beside its
+//! moments: a voxel missing at every step of a span is left out of the temporal error, one
+//! missing at some steps only makes it +inf. Without missing voxels every count is the span's
+//! length and the arithmetic is what it was without counts.
 
 use std::sync::atomic::{AtomicUsize, Ordering};
 
@@ -84,7 +91,7 @@ impl Builder {
         &self.layout
     }
 
-    /// Checks step `t` (`nz * ny * nx` values, x fastest; every value finite), cuts it into
+    /// Checks step `t` (`nz * ny * nx` values, x fastest; finite or NaN), cuts it into
     /// the padded brick of every leaf, parallel over leaves, and puts them into `sink`.
     pub fn write_step(&mut self, t: usize, values: &[f32], sink: &dyn BrickSink) -> Result<()> {
         if t >= self.steps {
@@ -123,7 +130,9 @@ impl Builder {
         if source.layout() != &self.layout || source.steps() != self.steps {
             return Err(Error::Shape("the brick source does not hold the bricks of this build".into()));
         }
-        statistics(source, self.octree, self.value_range, self.options, progress)
+        // Every voxel missing: no range (NaN), and the range metric's denominator is 0.
+        let value_range = if self.value_range[0] <= self.value_range[1] { self.value_range } else { [f32::NAN; 2] };
+        statistics(source, self.octree, value_range, self.options, progress)
     }
 }
 
@@ -178,7 +187,7 @@ fn statistics(
 ) -> Result<Tree> {
     let grid = source.grid().clone();
     let steps = source.steps();
-    let range = value_range[1] as f64 - value_range[0] as f64;
+    let range = if value_range[0] <= value_range[1] { value_range[1] as f64 - value_range[0] as f64 } else { 0.0 };
     let time = TimeTree::new(steps);
 
     let done = AtomicUsize::new(0);
@@ -198,11 +207,13 @@ fn statistics(
     let nodes = octree.nodes.len();
     let mut moments = vec![Moments::EMPTY; nodes * spans];
     let mut temporal_sum = vec![0.0f64; nodes * spans];
+    let mut temporal_voxels = vec![0.0f64; nodes * spans];
     let mut padded_range = vec![[0.0f32; 2]; total * steps];
     for (leaf, stats) in leaves.into_iter().enumerate() {
         let id = octree.leaves[leaf] as usize;
         moments[id * spans..(id + 1) * spans].copy_from_slice(&stats.moments);
         temporal_sum[id * spans..(id + 1) * spans].copy_from_slice(&stats.temporal_sum);
+        temporal_voxels[id * spans..(id + 1) * spans].copy_from_slice(&stats.temporal_voxels);
         padded_range[leaf * steps..(leaf + 1) * steps].copy_from_slice(&stats.padded_range);
     }
     // Children have larger ids than their parent, so a reverse sweep sees children first.
@@ -212,6 +223,7 @@ fn statistics(
             for s in 0..spans {
                 moments[id * spans + s] = moments[id * spans + s].merge(&moments[child * spans + s]);
                 temporal_sum[id * spans + s] += temporal_sum[child * spans + s];
+                temporal_voxels[id * spans + s] += temporal_voxels[child * spans + s];
             }
         }
     }
@@ -219,11 +231,19 @@ fn statistics(
     let stats = (0..nodes * spans)
         .map(|i| {
             let m = &moments[i];
-            let voxels = octree.nodes[i / spans].voxels() as f64;
+            if m.count == 0.0 {
+                return SpanStats::EMPTY;
+            }
+            let values = octree.nodes[i / spans].voxels() as f64 * time.span(i % spans).steps() as f64;
             SpanStats {
                 mean: m.mean,
-                spatial_error: options.metric.error(m.std(), m.mean, range),
-                temporal_error: temporal_sum[i] / voxels,
+                // A MEAN item would paint the missing voxels.
+                spatial_error: if m.count < values {
+                    f64::INFINITY
+                } else {
+                    options.metric.error(m.std(), m.mean, range)
+                },
+                temporal_error: if temporal_voxels[i] == 0.0 { 0.0 } else { temporal_sum[i] / temporal_voxels[i] },
                 min: m.min,
                 max: m.max,
             }
@@ -245,14 +265,18 @@ fn statistics(
 
 struct LeafStats {
     moments: Vec<Moments>,
+    /// Per span: the sum of the per-voxel temporal errors and the number of voxels in it
+    /// (those finite at every step of the span).
     temporal_sum: Vec<f64>,
+    temporal_voxels: Vec<f64>,
     padded_range: Vec<[f32; 2]>,
 }
 
-/// Per-voxel moments over a span: means and M2s, one entry per own voxel.
+/// Per-voxel moments over a span: means, M2s and counts of finite steps, one entry per own voxel.
 struct VoxelMoments {
     mean: Vec<f64>,
     m2: Vec<f64>,
+    count: Vec<f64>,
 }
 
 struct LeafPass<'a> {
@@ -271,6 +295,7 @@ impl<'a> LeafPass<'a> {
         let out = LeafStats {
             moments: vec![Moments::EMPTY; time.len()],
             temporal_sum: vec![0.0; time.len()],
+            temporal_voxels: vec![0.0; time.len()],
             padded_range: vec![[0.0; 2]; source.steps()],
         };
         let own = source.layout().leaves[leaf].own_dims();
@@ -283,7 +308,7 @@ impl<'a> LeafPass<'a> {
     }
 
     fn take_buffer(&mut self, n: usize) -> VoxelMoments {
-        self.spare.pop().unwrap_or_else(|| VoxelMoments { mean: vec![0.0; n], m2: vec![0.0; n] })
+        self.spare.pop().unwrap_or_else(|| VoxelMoments { mean: vec![0.0; n], m2: vec![0.0; n], count: vec![0.0; n] })
     }
 
     fn span(&mut self, s: usize) -> Result<VoxelMoments> {
@@ -293,18 +318,36 @@ impl<'a> LeafPass<'a> {
         };
         let mut acc = self.span(left)?;
         let other = self.span(right)?;
-        let (nl, nr) = (self.time.span(left).steps() as f64, self.time.span(right).steps() as f64);
-        let n = nl + nr;
+        let n = self.time.span(s).steps() as f64;
         let mut temporal_sum = 0.0;
+        let mut temporal_voxels = 0.0;
         for i in 0..acc.mean.len() {
-            let delta = other.mean[i] - acc.mean[i];
-            acc.mean[i] += delta * (nr / n);
-            acc.m2[i] += other.m2[i] + delta * delta * (nl * nr / n);
-            let std = (acc.m2[i] / n).max(0.0).sqrt();
-            temporal_sum += self.metric.error(std, acc.mean[i], self.range);
+            // Chan's merge with each side's count of finite steps (the spans' lengths when no
+            // voxel is missing, and then the same arithmetic as with the lengths).
+            let (ca, cb) = (acc.count[i], other.count[i]);
+            let c = ca + cb;
+            if cb > 0.0 {
+                if ca > 0.0 {
+                    let delta = other.mean[i] - acc.mean[i];
+                    acc.mean[i] += delta * (cb / c);
+                    acc.m2[i] += other.m2[i] + delta * delta * (ca * cb / c);
+                } else {
+                    acc.mean[i] = other.mean[i];
+                    acc.m2[i] = other.m2[i];
+                }
+            }
+            acc.count[i] = c;
+            if c == n {
+                let std = (acc.m2[i] / n).max(0.0).sqrt();
+                temporal_sum += self.metric.error(std, acc.mean[i], self.range);
+                temporal_voxels += 1.0;
+            } else if c > 0.0 {
+                temporal_sum = f64::INFINITY; // missing at some steps of the span only
+            }
         }
         self.spare.push(other);
         self.out.temporal_sum[s] = temporal_sum;
+        self.out.temporal_voxels[s] = temporal_voxels;
         self.out.moments[s] = self.out.moments[left].merge(&self.out.moments[right]);
         Ok(acc)
     }
@@ -312,25 +355,34 @@ impl<'a> LeafPass<'a> {
     /// Reads one step of the padded brick; starts the per-voxel moments of its own voxels.
     fn step(&mut self, s: usize, t: usize) -> Result<VoxelMoments> {
         let (brick, _) = self.source.brick(self.leaf, t)?;
+        // Over the finite voxels (f32::min and max ignore NaN); NaN when every one is missing.
         let padded = brick.data.iter().fold([f32::INFINITY, f32::NEG_INFINITY], |[lo, hi], &v| [lo.min(v), hi.max(v)]);
-        self.out.padded_range[t] = padded;
+        self.out.padded_range[t] = if padded[0] <= padded[1] { padded } else { [f32::NAN; 2] };
         let own = self.own;
         let mut moments = self.take_buffer(own.iter().product());
         let [px, py, _] = brick.dims;
         let [ox, oy, oz] = Layout::OWN_OFFSET;
         let mut o = 0;
+        let mut finite = 0.0;
         for k in 0..own[2] {
             for j in 0..own[1] {
                 let row = ((k + oz) * py + j + oy) * px + ox;
                 for &v in &brick.data[row..row + own[0]] {
-                    moments.mean[o] = v as f64;
+                    let present = !v.is_nan();
+                    moments.mean[o] = if present { v as f64 } else { 0.0 };
+                    moments.count[o] = if present { 1.0 } else { 0.0 };
+                    finite += moments.count[o];
                     o += 1;
                 }
             }
         }
         moments.m2.iter_mut().for_each(|m| *m = 0.0);
-        self.out.moments[s] = Moments::of(moments.mean.iter().map(|&v| v as f32));
+        self.out.moments[s] =
+            Moments::of(
+                moments.mean.iter().zip(&moments.count).map(|(&v, &c)| if c > 0.0 { v as f32 } else { f32::NAN }),
+            );
         self.out.temporal_sum[s] = 0.0;
+        self.out.temporal_voxels[s] = finite;
         Ok(moments)
     }
 }
@@ -425,14 +477,99 @@ mod tests {
     }
 
     #[test]
-    fn non_finite_input_names_step_and_voxel() {
-        let s = series([5, 4, 3], 3, |t, x, y, z| if (t, x, y, z) == (2, 3, 1, 2) { f32::NAN } else { 1.0 });
-        match build(&s, BuildOptions::default(), &|_, _| {}) {
-            Err(crate::Error::NonFinite { at, .. }) => {
-                assert_eq!((at.step, at.z, at.y, at.x), (2, 2, 1, 3));
+    fn infinite_input_names_step_and_voxel() {
+        for bad in [f32::INFINITY, f32::NEG_INFINITY] {
+            let s = series([5, 4, 3], 3, |t, x, y, z| match (t, x, y, z) {
+                (2, 3, 1, 2) => bad,
+                (1, 0, 0, 0) => f32::NAN, // a missing voxel is a value
+                _ => 1.0,
+            });
+            match build(&s, BuildOptions::default(), &|_, _| {}) {
+                Err(crate::Error::NonFinite { at, .. }) => {
+                    assert_eq!((at.step, at.z, at.y, at.x), (2, 2, 1, 3));
+                }
+                other => panic!("expected a non-finite error, got {:?}", other.err()),
             }
-            other => panic!("expected a non-finite error, got {:?}", other.err()),
         }
+    }
+
+    /// DESIGN.md's rules for missing voxels, by brute force over the raw voxels.
+    fn brute_missing(s: &MemorySeries, lo: [usize; 3], hi: [usize; 3], a: usize, b: usize, range: f64) -> SpanStats {
+        let [nx, ny, _] = s.grid().dims;
+        let (mut all, mut values, mut temporal, mut counted, mut partly) = (Vec::new(), 0, 0.0, 0.0, false);
+        for z in lo[2]..hi[2] {
+            for y in lo[1]..hi[1] {
+                for x in lo[0]..hi[0] {
+                    let series: Vec<f64> =
+                        (a..=b).map(|t| s.step(t)[(z * ny + y) * nx + x] as f64).filter(|v| !v.is_nan()).collect();
+                    values += b - a + 1;
+                    if series.len() == b - a + 1 {
+                        let m = series.iter().sum::<f64>() / series.len() as f64;
+                        let sd = (series.iter().map(|v| (v - m).powi(2)).sum::<f64>() / series.len() as f64).sqrt();
+                        temporal += Metric::Range.error(sd, m, range);
+                        counted += 1.0;
+                    } else if !series.is_empty() {
+                        partly = true;
+                    }
+                    all.extend(series);
+                }
+            }
+        }
+        if all.is_empty() {
+            return SpanStats::EMPTY;
+        }
+        let m = all.iter().sum::<f64>() / all.len() as f64;
+        let sd = (all.iter().map(|v| (v - m).powi(2)).sum::<f64>() / all.len() as f64).sqrt();
+        SpanStats {
+            mean: m,
+            spatial_error: if all.len() < values { f64::INFINITY } else { Metric::Range.error(sd, m, range) },
+            temporal_error: if partly {
+                f64::INFINITY
+            } else if counted == 0.0 {
+                0.0
+            } else {
+                temporal / counted
+            },
+            min: all.iter().cloned().fold(f64::INFINITY, f64::min),
+            max: all.iter().cloned().fold(f64::NEG_INFINITY, f64::max),
+        }
+    }
+
+    #[test]
+    fn missing_voxels_follow_the_rules_in_every_node_and_span() {
+        // A land mask over whole bricks (x < 8, y < 8), part of a brick (z == 9), and a region
+        // that is missing at some steps only (x >= 16 and t odd, in one corner).
+        let s = series([19, 11, 10], 5, |t, x, y, z| {
+            let missing = (x < 8 && y < 8) || (z == 9 && x > 10) || (x >= 16 && y >= 8 && t % 2 == 1);
+            if missing {
+                f32::NAN
+            } else {
+                1.0 + ((x * 7 + y * 13 + z * 3 + t * 5) % 17) as f32 * 0.1
+            }
+        });
+        let (tree, _) = build(&s, BuildOptions { brick: 8, metric: Metric::Range }, &|_, _| {}).unwrap();
+        let range = (tree.value_range[1] - tree.value_range[0]) as f64;
+        let (mut empty, mut mixed) = (0, 0);
+        for (id, node) in tree.octree.nodes.iter().enumerate() {
+            for si in 0..tree.time.len() {
+                let span = tree.time.span(si);
+                let got = tree.stat(id, si);
+                let want = brute_missing(&s, node.lo, node.hi, span.a as usize, span.b as usize, range);
+                empty += got.is_empty() as usize;
+                mixed += (got.spatial_error == f64::INFINITY) as usize;
+                let same = |g: f64, w: f64| (g.is_nan() && w.is_nan()) || g == w || (g - w).abs() <= 1e-12 * w.abs();
+                for (g, w, what) in [
+                    (got.mean, want.mean, "mean"),
+                    (got.spatial_error, want.spatial_error, "spatial"),
+                    (got.temporal_error, want.temporal_error, "temporal"),
+                    (got.min, want.min, "min"),
+                    (got.max, want.max, "max"),
+                ] {
+                    assert!(same(g, w), "node {id} span [{}, {}] {what}: {g} vs {w}", span.a, span.b);
+                }
+            }
+        }
+        assert!(empty > 0 && mixed > 0, "the mask makes empty ({empty}) and mixed ({mixed}) nodes");
     }
 
     #[test]

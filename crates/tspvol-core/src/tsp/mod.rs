@@ -15,7 +15,7 @@ pub use traverse::{Item, Kind, ViewOrder};
 
 use crate::volume::Grid;
 
-/// Statistics of one (node, span) pair over the node's own voxels and the span's steps.
+/// Statistics of one (node, span) pair over the node's own finite voxels and the span's steps.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SpanStats {
     pub mean: f64,
@@ -23,6 +23,16 @@ pub struct SpanStats {
     pub temporal_error: f64,
     pub min: f64,
     pub max: f64,
+}
+
+impl SpanStats {
+    /// A (node, span) with no finite voxel: nothing to draw, and no error.
+    pub const EMPTY: SpanStats =
+        SpanStats { mean: f64::NAN, spatial_error: 0.0, temporal_error: 0.0, min: f64::NAN, max: f64::NAN };
+
+    pub fn is_empty(&self) -> bool {
+        self.mean.is_nan()
+    }
 }
 
 /// A built tree: skeleton, time tree and statistics. Voxels are not part of it; they come from

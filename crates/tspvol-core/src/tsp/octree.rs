@@ -53,6 +53,19 @@ pub fn check_brick(brick: usize) -> Result<()> {
     Ok(())
 }
 
+/// Leaf bricks of side `brick` over a grid of `dims` voxels: the lattice cells of that side
+/// that the grid meets (the octree's leaves, docs/design.md).
+pub fn leaf_count(dims: [usize; 3], brick: usize) -> usize {
+    dims.iter().map(|&n| n.div_ceil(brick)).product()
+}
+
+/// DESIGN.md's default brick: the largest power of two from 8 to 32 that gives at least 64
+/// leaves (8 when none does), so that the tree has something to choose from on small grids
+/// and bricks stay large enough to amortise their ghosts on big ones.
+pub fn default_brick(dims: [usize; 3]) -> usize {
+    [32, 16, 8].into_iter().find(|&b| leaf_count(dims, b) >= 64).unwrap_or(8)
+}
+
 impl Octree {
     pub fn build(dims: [usize; 3], brick: usize) -> Result<Octree> {
         check_brick(brick)?;
@@ -184,6 +197,18 @@ mod tests {
     fn brick_must_be_a_power_of_two_in_range() {
         for b in [0, 4, 12, 256] {
             assert!(Octree::build([10, 10, 10], b).is_err());
+        }
+    }
+
+    #[test]
+    fn the_default_brick_gives_at_least_64_leaves_when_it_can() {
+        assert_eq!(default_brick([512, 64, 64]), 32); // 16 x 2 x 2 = 64 leaves
+        assert_eq!(default_brick([64, 64, 64]), 16); // 8 leaves at 32, 64 at 16
+        assert_eq!(default_brick([30, 20, 10]), 8); // 4 x 3 x 2 = 24 at 8: none has 64
+        assert_eq!(default_brick([1024, 1024, 1024]), 32);
+        for dims in [[512, 64, 64], [64, 64, 64], [33, 65, 17]] {
+            let b = default_brick(dims);
+            assert_eq!(Octree::build(dims, b).unwrap().leaves.len(), leaf_count(dims, b));
         }
     }
 }

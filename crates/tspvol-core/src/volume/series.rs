@@ -12,7 +12,8 @@ pub trait StepSource: Send + Sync {
     /// grid are clamped to its edge, which is how ghost voxels beyond the grid are defined.
     fn read_clamped(&self, step: usize, lo: [i64; 3], dims: [usize; 3], out: &mut [f32]) -> Result<()>;
 
-    /// Minimum and maximum of one step, or the error naming its first non-finite voxel.
+    /// Minimum and maximum of one step's finite voxels, or the error naming its first infinite
+    /// voxel.
     fn scan(&self, step: usize) -> Result<[f32; 2]> {
         let grid = self.grid();
         let mut data = vec![0.0; grid.voxels()];
@@ -21,16 +22,18 @@ pub trait StepSource: Send + Sync {
     }
 }
 
-/// Min and max of one step's voxels, refusing NaN and Inf with the first offending voxel.
+/// Min and max of one step's finite voxels (NaN marks a missing voxel and is left out;
+/// `[inf, -inf]` when every voxel is missing), refusing +-Inf with the first offending voxel.
 pub fn scan_values(values: &[f32], step: usize, dims: [usize; 3]) -> Result<[f32; 2]> {
     let mut lo = f32::INFINITY;
     let mut hi = f32::NEG_INFINITY;
     for (i, &v) in values.iter().enumerate() {
-        if !v.is_finite() {
+        if v.is_infinite() {
             let [nx, ny, _] = dims;
             let at = VoxelIndex { step, z: i / (nx * ny), y: (i / nx) % ny, x: i % nx };
             return Err(Error::NonFinite { value: v, at });
         }
+        // f32::min and max ignore a NaN operand.
         lo = lo.min(v);
         hi = hi.max(v);
     }

@@ -72,7 +72,7 @@ def test_every_render_option_reaches_the_movie(tmp_path, tree):
     out = tmp_path / "options.gif"
     args = ["--steps", "2:3", "--width", 48, "--height", 40, "--azimuth", 40, "--elevation", 30, "--zoom", 1.2,
             "--fov", 40, "--colormap", "gray", "--opacity", "1.05:0,3.8:0.2", "--range", "1,3.8",
-            "--step", 0.7, "--shading", "--background", "0.2,0.2,0.2", "--brick", 16, "--no-label", "--no-colorbar"]
+            "--step", 0.7, "--shading", "--background", "0.2,0.2,0.2", "--brick", 16, "--no-label", "--no-colorbar", "--no-axes"]
     assert invoke("animate", TINY, "-o", out, *args).exit_code == 0
     movie = iio.imread(out, index=None)[0][..., :3].astype(int)
     camera = tspvol.Camera.orbit(tree, azimuth=40, elevation=30, zoom=1.2, fov=40)
@@ -98,7 +98,7 @@ def test_orbit_turns_the_camera(tmp_path, tree):
     out = tmp_path / "orbit.mp4"
     r = tspvol.Renderer(tree, 64, 48)
     before = r.camera
-    movie = animate(r, out, [3, 3, 3, 3], orbit=360, label=False, colorbar=False)
+    movie = animate(r, out, [3, 3, 3, 3], orbit=360, label=False, colorbar=False, axes=False)
     assert r.camera == before  # restored
     assert [row["orbit_deg"] for row in movie.rows] == [0, 90, 180, 270]
     frames = mp4_frames(out)
@@ -119,7 +119,7 @@ def test_orbit_camera_adds_to_the_azimuth(tree):
 
 def test_the_label_and_colour_bar_are_burnt_in(tmp_path, tree):
     r = tspvol.Renderer(tree, 96, 64, transfer_function=tspvol.TransferFunction("viridis"))
-    plain = animate(r, tmp_path / "plain.gif", "4", label=False, colorbar=False, stats=False)
+    plain = animate(r, tmp_path / "plain.gif", "4", label=False, colorbar=False, axes=False, stats=False)
     assert plain.stats_path is None and not (tmp_path / "plain.stats.csv").exists()
     marked = animate(r, tmp_path / "marked.gif", "4", times=[0.1 * t for t in range(6)])
     a = iio.imread(tmp_path / "plain.gif", index=None)[0][..., :3].astype(int)

@@ -1,6 +1,6 @@
 """Animations: frames over a range of steps written as an MP4 or GIF, optionally orbiting the
-camera, with a colour bar and the step burnt in, and one row of statistics per frame in a CSV
-file beside the movie.
+camera, with a colour bar, the step (and physical time) and an axes triad burnt in
+(:mod:`tspvol.annotate`), and one row of statistics per frame in a CSV file beside the movie.
 
 >>> import tspvol
 >>> from tspvol.animate import animate
@@ -9,10 +9,9 @@ file beside the movie.
 >>> movie.frames, movie.width, movie.height
 (4, 64, 48)
 
-The movie has exactly the rendered frame size: MP4 is written with ``macro_block_size=1`` (no
-padding to multiples of 16), in yuv420p when both sides are even and yuv444p otherwise (4:2:0
-needs even sides). A GIF stores two identical consecutive frames once, with their durations
-summed (Pillow's encoder does this).
+The movie has exactly the rendered frame size (:mod:`tspvol.movie`: MP4 with
+``macro_block_size=1``, yuv420p when both sides are even and yuv444p otherwise; a GIF stores
+two identical consecutive frames once, with their durations summed).
 """
 
 from __future__ import annotations
@@ -26,21 +25,20 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 
+from .annotate import Annotation, burn_in
 from .camera import Camera
 from .errors import InputTypeError, ParameterError, StepOutOfRangeError
+from .movie import MOVIE_FORMATS, MovieWriter, check_movie_path
 from .render import Frame, Renderer
 
 __all__ = ["animate", "Animation", "parse_steps", "orbit_camera", "stats_path_for", "burn_in", "MOVIE_FORMATS",
            "STATS_COLUMNS"]
 
-MOVIE_FORMATS = (".mp4", ".gif")
 STATS_COLUMNS = (
     "frame", "step", "time", "orbit_deg", "ms", "traverse_ms", "render_ms", "composite_ms",
     "items_mean", "items_data", "items_skipped", "images_reused", "images_rendered",
     "bricks_loaded", "bytes_read", "samples",
 )
-#: Quality of the H.264 encoding on imageio-ffmpeg's scale of 0 to 10.
-MP4_QUALITY = 8
 
 
 @dataclass
@@ -109,130 +107,11 @@ def stats_path_for(movie: str | os.PathLike) -> Path:
     return p.with_name(p.stem + ".stats.csv")
 
 
-# ----------------------------------------------------------------------------- burnt-in labels
-def _font(size: int):
-    from PIL import ImageFont
-
-    try:
-        return ImageFont.load_default(size=size)
-    except TypeError:  # Pillow without FreeType: the fixed bitmap font
-        return ImageFont.load_default()
+# The command line checks the movie's name before it builds a tree.
+_check_movie_path = check_movie_path
 
 
-class _Decorations:
-    """The colour bar and the step label, drawn over frames of one size."""
-
-    def __init__(self, renderer: Renderer, colorbar: bool, label: bool, times: Sequence[float] | None):
-        self.width, self.height = renderer.size
-        self.label = label
-        self.times = times
-        self.font = _font(max(9, round(min(self.width, self.height * 1.6) / 28)))
-        self.bar = self._colorbar(renderer) if colorbar else None
-
-    def _colorbar(self, renderer: Renderer):
-        tf = renderer.transfer_function
-        lo, hi = tf.range if tf.range is not None else renderer.tree.value_range
-        if not hi > lo:
-            hi = lo + 1.0
-        bar_h = max(8, round(self.height * 0.4))
-        bar_w = max(4, round(self.width / 40))
-        u = np.linspace(1.0, 0.0, bar_h)  # top = high
-        values = lo * (hi / lo) ** u if tf.scale == "log" and lo > 0 else lo + (hi - lo) * u
-        colours = np.clip(np.rint(tf.colors(values, (lo, hi)) * 255), 0, 255).astype(np.uint8)
-        strip = np.repeat(colours[:, None, :], bar_w, axis=1)
-        margin = max(3, round(self.width / 60))
-        x0 = self.width - margin - bar_w
-        y0 = (self.height - bar_h) // 2
-        return {"strip": strip, "x0": x0, "y0": y0, "labels": (f"{hi:.3g}", f"{lo:.3g}"), "margin": margin}
-
-    def apply(self, rgb: np.ndarray, t: int) -> np.ndarray:
-        from PIL import Image, ImageDraw
-
-        if self.bar is None and not self.label:
-            return rgb
-        image = Image.fromarray(rgb)
-        draw = ImageDraw.Draw(image)
-        text_style = {"font": self.font, "fill": (255, 255, 255), "stroke_width": 1, "stroke_fill": (0, 0, 0)}
-        if self.bar is not None:
-            b = self.bar
-            strip = b["strip"]
-            image.paste(Image.fromarray(strip), (b["x0"], b["y0"]))
-            draw.rectangle((b["x0"] - 1, b["y0"] - 1, b["x0"] + strip.shape[1], b["y0"] + strip.shape[0]),
-                           outline=(255, 255, 255))
-            hi, lo = b["labels"]
-            x = b["x0"] - 4
-            draw.text((x, b["y0"]), hi, anchor="ra", **text_style)
-            draw.text((x, b["y0"] + strip.shape[0]), lo, anchor="rd", **text_style)
-        if self.label:
-            text = f"step {t}"
-            if self.times is not None:
-                text += f"  time {self.times[t]:.4g}"
-            m = max(3, round(self.width / 60))
-            draw.text((m, m), text, anchor="la", **text_style)
-        return np.asarray(image)
-
-
-def burn_in(frame: Frame, renderer: Renderer, *, colorbar: bool = True, label: bool = True,
-            times: Sequence[float] | None = None) -> np.ndarray:
-    """``frame`` over its background as 8-bit RGB with the colour bar and step label drawn in,
-    at the frame's own size."""
-    return _Decorations(renderer, colorbar, label, times).apply(frame.to_uint8(), frame.t)
-
-
-# ----------------------------------------------------------------------------- writing
-class _MovieWriter:
-    """Frames appended one by one to ``path`` (MP4 streamed through ffmpeg, GIF at the end),
-    written under a temporary name and moved into place when complete."""
-
-    def __init__(self, path: Path, fps: float, width: int, height: int):
-        self.path = path
-        self.partial = path.with_name(f".{path.stem}.partial{path.suffix}")
-        self.fps = fps
-        self.kind = path.suffix.lower()
-        self.frames: list[np.ndarray] = []
-        self._writer = None
-        if self.kind == ".mp4":
-            import imageio.v2 as iio2
-
-            even = width % 2 == 0 and height % 2 == 0
-            self._writer = iio2.get_writer(
-                self.partial, format="FFMPEG", mode="I", fps=fps, codec="libx264", quality=MP4_QUALITY,
-                pixelformat="yuv420p" if even else "yuv444p", macro_block_size=1, ffmpeg_log_level="error",
-            )
-
-    def append(self, rgb: np.ndarray) -> None:
-        if self._writer is not None:
-            self._writer.append_data(rgb)
-        else:
-            self.frames.append(rgb)
-
-    def close(self) -> None:
-        if self._writer is not None:
-            self._writer.close()
-        else:
-            import imageio.v3 as iio
-
-            iio.imwrite(self.partial, np.stack(self.frames), extension=".gif",
-                        duration=max(1, round(1000.0 / self.fps)), loop=0)
-        os.replace(self.partial, self.path)
-
-    def abort(self) -> None:
-        try:
-            if self._writer is not None:
-                self._writer.close()
-        except Exception:  # already failing: keep the first error
-            pass
-        if self.partial.exists():
-            self.partial.unlink()
-
-
-def _check_movie_path(path: Path) -> None:
-    if path.suffix.lower() not in MOVIE_FORMATS:
-        raise ParameterError(f"the movie is written as MP4 or GIF; give a .mp4 or .gif file name, got {str(path)!r}")
-    parent = path.parent if str(path.parent) else Path(".")
-    if not parent.is_dir():
-        raise ParameterError(f"directory {str(parent)!r} does not exist")
-
+# ----------------------------------------------------------------------------- the animation
 
 def animate(
     renderer: Renderer,
@@ -245,7 +124,10 @@ def animate(
     fps: float = 10.0,
     colorbar: bool = True,
     label: bool = True,
+    axes: bool = True,
     times: Sequence[float] | None = None,
+    name: str | None = None,
+    units: str | None = None,
     stats: bool | str | os.PathLike = True,
     progress: bool = False,
     reference: bool = False,
@@ -256,13 +138,14 @@ def animate(
 
     ``orbit`` turns the camera by that many degrees about the vertical axis over the movie
     (frame i of n at ``orbit * i / n``, so 360 loops without a repeated frame); the renderer's
-    camera is restored afterwards. ``colorbar`` and ``label`` burn in the colour bar and the
-    step (with ``times[t]``, the physical time, when given). ``stats`` True writes one row per
+    camera is restored afterwards. ``colorbar``, ``label`` and ``axes`` burn in the colour bar
+    (titled with ``name`` and ``units``), the step (with ``times[t]``, the physical time) and
+    the axes triad, laid out as :mod:`tspvol.annotate` says; ``times``, ``name`` and ``units``
+    default to the tree's (:attr:`Tree.times`, its metadata). ``stats`` True writes one row per
     frame to :func:`stats_path_for` ``(path)``, a path writes it there, False writes none.
     ``reference`` renders every frame with the reference renderer (no tree) instead.
     """
-    path = Path(path)
-    _check_movie_path(path)
+    path = check_movie_path(path)
     if not isinstance(renderer, Renderer):
         raise InputTypeError(f"renderer must be a tspvol.Renderer, got {type(renderer).__name__}")
     total = renderer.tree.steps
@@ -282,6 +165,8 @@ def animate(
         raise ParameterError(f"fps must be a number in (0, 240], got {fps!r}")
     if orbit is not None and (isinstance(orbit, bool) or not isinstance(orbit, (int, float)) or not math.isfinite(orbit)):
         raise ParameterError(f"orbit must be a finite number of degrees, got {orbit!r}")
+    if times is None:
+        times = renderer.tree.times
     if times is not None and len(times) != total:
         raise ParameterError(f"times: {len(times)} values for a series of {total} steps")
     stats_path = None if stats is False else (stats_path_for(path) if stats is True else Path(stats))
@@ -289,9 +174,10 @@ def animate(
         raise ParameterError("the statistics CSV cannot be the movie itself")
 
     width, height = renderer.size
-    decorations = _Decorations(renderer, colorbar, label, times)
+    labels = Annotation.for_renderer(renderer, colorbar=colorbar, label=label, axes=axes, times=times,
+                                     name=name, units=units)
     camera = renderer.camera
-    writer = _MovieWriter(path, float(fps), width, height)
+    writer = MovieWriter(path, float(fps), width, height)
     rows: list[dict[str, Any]] = []
     bar = _bar(len(steps), progress)
     try:
@@ -303,7 +189,7 @@ def animate(
                 frame = renderer.render_reference(int(t))
             else:
                 frame = renderer.render(int(t), spatial_tol, temporal_tol)
-            writer.append(decorations.apply(frame.to_uint8(), frame.t))
+            writer.append(labels.draw(frame.to_uint8(), frame.t, renderer.camera))
             rows.append(_row(i, frame, degrees, times))
             if bar is not None:
                 bar.update(1)

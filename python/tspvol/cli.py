@@ -508,6 +508,7 @@ def animate(
     fps: float = typer.Option(10.0, min=0.1, max=240.0, help="Frames per second of the movie."),
     colorbar: bool = typer.Option(True, "--colorbar/--no-colorbar", help="Burn in a colour bar."),
     label: bool = typer.Option(True, "--label/--no-label", help="Burn in the step (and physical time)."),
+    axes: bool = typer.Option(True, "--axes/--no-axes", help="Burn in an axes triad (x, y, z: red, green, blue)."),
     stats: Optional[Path] = typer.Option(None, help="Per-frame statistics CSV (default: OUT with .stats.csv)."),
     spatial_tol: float = SPATIAL_TOL_OPTION,
     temporal_tol: float = TEMPORAL_TOL_OPTION,
@@ -554,7 +555,7 @@ def animate(
     renderer = tspvol.Renderer(tree, width, height, camera, tf, step=step, shading=shading, background=bg,
                                memory_budget=memory_budget, threads=threads)
     movie = animation.animate(renderer, out, chosen, spatial_tol=spatial_tol, temporal_tol=temporal_tol,
-                              orbit=orbit, fps=fps, colorbar=colorbar, label=label, times=times,
+                              orbit=orbit, fps=fps, colorbar=colorbar, label=label, axes=axes, times=times,
                               stats=True if stats is None else stats, progress=show, reference=reference)
     rows = movie.rows
     reused = sum(r["images_reused"] for r in rows)

@@ -11,8 +11,6 @@ from __future__ import annotations
 import datetime
 import json
 import math
-import os
-import platform
 import sys
 import time
 from dataclasses import asdict, dataclass
@@ -21,14 +19,17 @@ from typing import Any
 
 import numpy as np
 
-from . import __version__, datasets
+from . import __version__, datasets, machine, quality
+from .annotate import text_strip
 from .camera import Camera
 from .errors import InputTypeError, ParameterError
+from .movie import write_movie
 from .render import Frame, Renderer
+from .settings import RenderSettings
 from .transfer import TransferFunction
 from .tree import Tree, build
 
-__all__ = ["run", "PAPER", "SPATIAL_TOLERANCES", "TEMPORAL_TOLERANCE"]
+__all__ = ["run", "locations", "PAPER", "SPATIAL_TOLERANCES", "TEMPORAL_TOLERANCE"]
 
 #: The paper's shock-wave figures (SGI Onyx2, 195 MHz R10000, 300 x 300 images).
 PAPER = {
@@ -98,7 +99,7 @@ def run(out_dir, width: int = 300, height: int = 300, quick: bool = False, progr
     timings["build_s"] = build_s
     del data  # not needed after the build; frees the memory for the renderers
 
-    threads = usable_cores()
+    threads = machine.usable_cores()
     scene = _Scene(tree, width, height, threads)
     dirs = _make_dirs(out)
     middle = tree.steps // 2
@@ -135,28 +136,17 @@ def _check_image_size(width: int, height: int) -> None:
 
 
 class _Scene:
-    """The fixed view of the demo; every renderer made from it has the same settings."""
+    """The fixed view of the demo: one settings value that every renderer made from it has."""
 
     def __init__(self, tree: Tree, width: int, height: int, threads: int):
         self.tree = tree
-        self.width = width
-        self.height = height
         self.threads = threads
-        self.camera = Camera.orbit(tree, **CAMERA)
-        self.transfer_function = transfer_function()
+        self.settings = RenderSettings(width, height, camera=Camera.orbit(tree, **CAMERA),
+                                       transfer_function=transfer_function(), step=SAMPLE_STEP)
 
     def renderer(self) -> Renderer:
         """A fresh renderer (empty cache) so that each timed series starts cold."""
-        return Renderer(self.tree, self.width, self.height, self.camera, self.transfer_function,
-                        step=SAMPLE_STEP, threads=self.threads)
-
-
-def usable_cores() -> int:
-    """Cores this process may run on (the affinity mask, which containers restrict)."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not on Linux
-        return os.cpu_count() or 1
+        return Renderer(self.tree, self.settings, threads=self.threads)
 
 
 def _make_dirs(out: Path) -> dict[str, Path]:
@@ -180,16 +170,18 @@ def _progress_bar(total: int, enabled: bool):
 def _render_animation(scene: _Scene, dirs: dict[str, Path], bar, timings: dict[str, float]) -> dict[str, Any]:
     """Every step with the reference renderer and at tt = 0 and tt = 0.01 (ts = 0).
 
-    The renderers advance together, step by step, so that both TSP series see the same machine
+    The renderers advance together, step by step, taking turns in an order that rotates from
+    step to step (no series always goes first), so that the series see the same machine
     conditions at each step; each keeps its own cache. The first pass writes the frames; the
     others only time the TSP series again."""
     reference, exact, fast = scene.renderer(), scene.renderer(), scene.renderer()
+    series = {"reference": lambda t: reference.render_reference(t), "tt0": lambda t: exact.render(t, 0.0, 0.0),
+              "tt": lambda t: fast.render(t, 0.0, TEMPORAL_TOLERANCE)}
     rows, reference_rgb, reference_stats = [], {}, []
     left, right = [], []
     for t in range(scene.tree.steps):
-        ref = reference.render_reference(t)
-        f0 = exact.render(t, 0.0, 0.0)
-        f1 = fast.render(t, 0.0, TEMPORAL_TOLERANCE)
+        frames = {key: series[key](t) for key in _rotated(list(series), t)}
+        ref, f0, f1 = frames["reference"], frames["tt0"], frames["tt"]
         bar.update(3)
 
         clock = time.perf_counter()
@@ -226,13 +218,22 @@ def _time_animation_again(scene: _Scene, rows: list[dict], bar) -> float:
     exact, fast = scene.renderer(), scene.renderer()
     spent = 0.0
     for row in rows:
-        ms0 = exact.render(row["step"], 0.0, 0.0).stats["ms"]
-        ms1 = fast.render(row["step"], 0.0, TEMPORAL_TOLERANCE).stats["ms"]
+        t = row["step"]
+        series = {"tt0": lambda: exact.render(t, 0.0, 0.0), "tt": lambda: fast.render(t, 0.0, TEMPORAL_TOLERANCE)}
+        ms = {key: series[key]().stats["ms"] for key in _rotated(list(series), t + 1)}
+        ms0, ms1 = ms["tt0"], ms["tt"]
         bar.update(2)
         row["ms_tt0"] = min(row["ms_tt0"], ms0)
         row["ms_tt001"] = min(row["ms_tt001"], ms1)
         spent += (ms0 + ms1) / 1e3
     return spent
+
+
+def _rotated(keys: list, k: int) -> list:
+    """``keys`` starting at the ``k``-th (modulo their number): the order renderers take turns
+    in at step ``k``."""
+    k %= len(keys)
+    return keys[k:] + keys[:k]
 
 
 def _round_times(row: dict) -> None:
@@ -311,20 +312,15 @@ def _render_spatial(scene: _Scene, steps: list[int], reference_rgb: dict, dirs, 
 
 
 # ----------------------------------------------------------------------------- image quality
-def black_rgb(frame: Frame) -> np.ndarray:
-    """The frame over black as float RGB in [0, 1], the image the metrics compare."""
-    return np.clip(frame.rgb((0.0, 0.0, 0.0)), 0.0, 1.0)
+#: The frame over black as float RGB in [0, 1], the image the metrics compare.
+black_rgb = quality.over_black
 
 
 def image_quality(frame: Frame, reference_rgb: np.ndarray) -> tuple[float, float]:
-    """(PSNR in dB, SSIM) of ``frame`` against the reference image; PSNR is inf when identical."""
-    from skimage.metrics import peak_signal_noise_ratio, structural_similarity
-
+    """(PSNR in dB, SSIM) of ``frame`` against the reference image (:mod:`tspvol.quality`);
+    PSNR is inf when identical."""
     rgb = black_rgb(frame)
-    with np.errstate(divide="ignore"):  # identical images: 10 log10(1 / 0) = inf, by definition
-        psnr = float(peak_signal_noise_ratio(reference_rgb, rgb, data_range=1.0))
-    ssim = float(structural_similarity(reference_rgb, rgb, data_range=1.0, channel_axis=-1))
-    return psnr, ssim
+    return quality.psnr(reference_rgb, rgb), quality.ssim(reference_rgb, rgb)
 
 
 def _json_psnr(psnr: float):
@@ -346,12 +342,8 @@ def ratio_text(ratio) -> str:
 # ----------------------------------------------------------------------------- the movie
 def _write_movie(path: Path, left: list[np.ndarray], right: list[np.ndarray]) -> None:
     """tt = 0.01 (left) beside tt = 0 (right), under a label strip, at MOVIE_FPS."""
-    import imageio.v3 as iio
-
-    frames = np.stack([_movie_frame(t, a, b) for t, (a, b) in enumerate(zip(left, right))])
-    # macro_block_size=1 keeps the frame size; H.264 in yuv420p still needs even sizes,
-    # which _movie_frame pads to.
-    iio.imwrite(path, frames, plugin="FFMPEG", fps=MOVIE_FPS, macro_block_size=1)
+    # Padded to even sides (_movie_frame), so that the MP4 is yuv420p, which every player reads.
+    write_movie(path, (_movie_frame(t, a, b) for t, (a, b) in enumerate(zip(left, right))), MOVIE_FPS)
 
 
 def movie_frame_size(width: int, height: int) -> tuple[int, int]:
@@ -365,30 +357,13 @@ def _even(n: int) -> int:
 
 def _movie_frame(t: int, left: np.ndarray, right: np.ndarray) -> np.ndarray:
     height, width = left.shape[:2]
-    labels = _text_strip(
+    labels = text_strip(
         [(0.25, f"TSP tree, tt = {TEMPORAL_TOLERANCE:g}   step {t}"), (0.75, f"exact, tt = 0   step {t}")],
         2 * width, MOVIE_LABEL_HEIGHT,
     )
     frame = np.concatenate([labels, np.concatenate([left, right], axis=1)], axis=0)
     out_w, out_h = movie_frame_size(width, height)
     return np.pad(frame, ((0, out_h - frame.shape[0]), (0, out_w - frame.shape[1]), (0, 0)))
-
-
-def _text_strip(texts: list[tuple[float, str]], width: int, height: int) -> np.ndarray:
-    """White text centred at fractions of the width, on black, as (height, width, 3) uint8."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    dpi = 100
-    fig = Figure(figsize=(width / dpi, height / dpi), dpi=dpi, facecolor="black")
-    canvas = FigureCanvasAgg(fig)
-    points = min(height * 0.45, width / 60) * 72 / dpi  # fits a narrow strip as well
-    for x, text in texts:
-        fig.text(x, 0.5, text, color="white", ha="center", va="center", fontsize=points)
-    canvas.draw()
-    strip = np.asarray(canvas.buffer_rgba())[:height, :width, :3]
-    # The canvas rounds its size to whole pixels; pad if it came out a pixel short.
-    return np.pad(strip, ((0, height - strip.shape[0]), (0, width - strip.shape[1]), (0, 0)))
 
 
 # ----------------------------------------------------------------------------- the report
@@ -398,7 +373,7 @@ def _report(tree: Tree, scene: _Scene, size: DemoSize, quick: bool, build_s: flo
     return {
         "tspvol_version": __version__,
         "date": datetime.datetime.now().astimezone().isoformat(timespec="seconds"),
-        "machine": machine(),
+        "machine": machine.describe(),
         "settings": _settings(tree, scene, size, quick),
         "table2": {
             "tree_mb": round(summary["tree_bytes"] / 1e6, 4),
@@ -418,29 +393,9 @@ def _report(tree: Tree, scene: _Scene, size: DemoSize, quick: bool, build_s: flo
     }
 
 
-def machine() -> dict:
-    return {
-        "cpu": _cpu_model(),
-        "cores": os.cpu_count(),
-        "usable_cores": usable_cores(),
-        "platform": platform.platform(),
-        "python": platform.python_version(),
-    }
-
-
-def _cpu_model() -> str:
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
-
-
 def _settings(tree: Tree, scene: _Scene, size: DemoSize, quick: bool) -> dict:
-    tf = scene.transfer_function
+    s = scene.settings
+    tf = s.transfer_function
     return {
         "dataset": "shock_wave",
         "quick": quick,
@@ -448,13 +403,13 @@ def _settings(tree: Tree, scene: _Scene, size: DemoSize, quick: bool) -> dict:
         "size": asdict(size),
         "brick": tree.brick,
         "metric": tree.metric,
-        "width": scene.width,
-        "height": scene.height,
-        "camera": {**CAMERA, "position": list(scene.camera.position), "look_at": list(scene.camera.look_at)},
+        "width": s.width,
+        "height": s.height,
+        "camera": {**CAMERA, "position": list(s.camera.position), "look_at": list(s.camera.look_at)},
         "transfer_function": {"colormap": tf.colormap, "opacity": [list(p) for p in tf.opacity],
                               "range": list(tf.range), "scale": tf.scale},
-        "sample_step": SAMPLE_STEP,
-        "shading": False,
+        "sample_step": s.step,
+        "shading": s.shading,
         "threads": scene.threads,
         "spatial_repeats": SPATIAL_REPEATS,
         "animation_repeats": ANIMATION_REPEATS,
@@ -509,6 +464,16 @@ def _files(out: Path, dirs: dict[str, Path], movie: Path) -> dict:
         "report_md": "report.md",
         "report_json": "report.json",
     }
+
+
+def locations(out_dir) -> str:
+    """Where a finished demo in ``out_dir`` put its frames, movie and report (from its
+    report.json), one line each."""
+    out = Path(out_dir)
+    files = json.loads((out / "report.json").read_text())["files"]
+    frames = ", ".join(files[k] for k in ("frames_tt0", "frames_tt001", "frames_reference", "frames_spatial"))
+    return "\n".join([f"frames: {frames} (in {out})", f"movie:  {out / files['movie']}",
+                      f"report: {out / files['report_md']} and {out / files['report_json']}"])
 
 
 def _write_reports(out: Path, report: dict) -> None:

@@ -1,7 +1,12 @@
 """The machine's limits, measured in the same run as the renderers: memory bandwidth (numpy,
 and STREAM-like C kernels on one core and on all), and a plain compiled ray march doing the
 work of one reference frame, so that tspvol's samples per second per core can be read
-against what this CPU gives a simple loop."""
+against what this CPU gives a simple loop.
+
+The C kernels are compiled twice: ``baseline`` (``-O3``, no ``-march``: SSE2 on x86-64, as a
+portable wheel is built) and ``native`` (``-O3 -march=native``: every vector extension of
+this CPU, AVX2 and FMA included, which tspvol's eight-lane march picks at run time), so that
+"tspvol against plain C" can be read against a compiler given the same instructions."""
 
 from __future__ import annotations
 
@@ -19,25 +24,28 @@ import numpy as np
 from common import Look, cpu_count, median
 
 SOURCE = Path(__file__).resolve().parent / "kernels.c"
-_LIB = None
+#: The builds of kernels.c, by name: the flags beside -O3 -fopenmp.
+BUILDS = {"baseline": [], "native": ["-march=native"]}
+_LIBS: dict = {}
 
 
 def compiler() -> str | None:
     return next((c for c in (os.environ.get("CC"), "cc", "gcc", "clang") if c and shutil.which(c)), None)
 
 
-def kernels():
-    """The compiled kernels (ctypes), or None when there is no C compiler with OpenMP."""
-    global _LIB
-    if _LIB is not None:
-        return _LIB or None
+def kernels(build: str = "baseline"):
+    """The kernels compiled as ``build`` (a key of BUILDS) through ctypes, or None when there is
+    no C compiler with OpenMP (or it refuses the flags). ``lib.command`` is how it was built."""
+    if build in _LIBS:
+        return _LIBS[build] or None
     cc = compiler()
-    _LIB = False
+    _LIBS[build] = False
     if cc is None:
         return None
     with tempfile.TemporaryDirectory(prefix="tspvol-kernels-") as tmp:
         out = Path(tmp) / "kernels.so"
-        cmd = [cc, "-O3", "-fopenmp", "-shared", "-fPIC", "-o", str(out), str(SOURCE), "-lm"]
+        flags = ["-O3", *BUILDS[build], "-fopenmp"]
+        cmd = [cc, *flags, "-shared", "-fPIC", "-o", str(out), str(SOURCE), "-lm"]
         if subprocess.run(cmd, capture_output=True).returncode != 0:
             return None
         lib = ctypes.CDLL(str(out))  # mapped: the file may go
@@ -47,8 +55,8 @@ def kernels():
     lib.stream_triad.argtypes = [ptr, ptr, ptr, dbl, i64, c_int]
     lib.march.argtypes = [ptr, c_int, c_int, c_int, ptr, c_int, dbl, dbl, ptr, dbl, dbl, dbl, c_int, c_int, dbl, ptr, c_int]
     lib.march.restype = i64
-    _LIB = lib
-    _LIB.command = " ".join(cmd[:4])
+    lib.command = " ".join([cc, *flags])
+    _LIBS[build] = lib
     return lib
 
 
@@ -100,9 +108,10 @@ def classification_table(look: Look, step: float, entries: int = 4096) -> np.nda
 
 
 def march(volume: np.ndarray, look: Look, camera, size: int, step: float, threads: int, repeats: int,
-          termination: float = 0.999999) -> dict | None:
-    """Median ms, samples and image of the plain C ray march of one step ``volume`` (nz, ny, nx)."""
-    lib = kernels()
+          termination: float = 0.999999, build: str = "baseline") -> dict | None:
+    """Median ms, samples and image of the plain C ray march (compiled as ``build``) of one
+    step ``volume`` (nz, ny, nx)."""
+    lib = kernels(build)
     if lib is None:
         return None
     vol = np.ascontiguousarray(volume, dtype=np.float32)
@@ -123,4 +132,5 @@ def march(volume: np.ndarray, look: Look, camera, size: int, step: float, thread
         samples = lib.march(vol.ctypes.data, nx, ny, nz, table.ctypes.data, len(table), look.range[0], look.range[1],
                             cam.ctypes.data, half, half, step, size, size, termination, image.ctypes.data, threads)
         times.append((time.perf_counter() - start) * 1e3)
-    return {"ms": median(times), "samples": int(samples), "threads": threads, "image": image}
+    return {"ms": median(times), "samples": int(samples), "threads": threads, "image": image, "build": build,
+            "compile": lib.command}

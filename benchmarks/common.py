@@ -1,11 +1,10 @@
-"""What every part of the harness shares: the machine's description, the transfer function and
-camera every renderer is given, timing helpers and image error."""
+"""What every part of the harness shares: the frame settings (transfer function, camera, size,
+sample step) every renderer is given, timing helpers, and the machine's description and image
+error from tspvol's own modules (``tspvol.machine``, ``tspvol.quality``)."""
 
 from __future__ import annotations
 
 import math
-import os
-import platform
 import statistics
 from dataclasses import dataclass
 from pathlib import Path
@@ -13,7 +12,9 @@ from pathlib import Path
 import numpy as np
 
 import tspvol
-from tspvol.demo import black_rgb
+from tspvol import machine as _machine
+from tspvol import quality as _quality
+from tspvol.quality import over_black
 
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "benchmarks" / "results"
@@ -22,30 +23,9 @@ AZIMUTH, ELEVATION = 25.0, 20.0
 STEP = 0.5  # sample distance along rays, world units, for every renderer
 
 
-def machine() -> dict:
-    cpu = platform.processor() or "unknown"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return {"cpu": cpu, "cores": os.cpu_count(), "usable_cores": cpu_count(), "python": platform.python_version(),
-            "platform": platform.platform(), "numpy": np.__version__}
-
-
-def cpu_count() -> int:
-    """Cores this process may run on."""
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-
-
-def load_average() -> float | None:
-    """The 1-minute load average: other work on the machine shows up in every timing."""
-    try:
-        return os.getloadavg()[0]
-    except OSError:
-        return None
+machine = _machine.describe
+cpu_count = _machine.usable_cores
+load_average = _machine.load_average
 
 
 @dataclass(frozen=True)
@@ -64,21 +44,13 @@ class Look:
         return {"table": self.table.tolist(), "range": list(self.range), "opacity": [list(p) for p in self.opacity]}
 
 
-def diagonal(shape) -> float:
-    nz, ny, nx = shape[-3:]
-    return math.sqrt((nx - 1) ** 2 + (ny - 1) ** 2 + (nz - 1) ** 2)
-
-
-def semi_transparent(lo: float, hi: float, shape) -> Look:
-    """Viridis over the data range; opacity rising from 0 just above the minimum to 3 / diagonal
-    per unit length at the maximum, so that few rays saturate."""
-    table = tspvol.transfer.colormap_table("viridis")
-    return Look(table, (float(lo), float(hi)), ((lo + 0.02 * (hi - lo), 0.0), (float(hi), 3.0 / diagonal(shape))))
-
-
 def look_for(tree: tspvol.Tree) -> Look:
+    """Viridis over the data range; opacity rising from 0 just above the minimum to 3 / diagonal
+    per unit length at the maximum (the grid box's diagonal in world units), so that few rays
+    saturate."""
     lo, hi = tree.value_range
-    return semi_transparent(lo, hi, tree.shape)
+    table = tspvol.transfer.colormap_table("viridis")
+    return Look(table, (float(lo), float(hi)), ((lo + 0.02 * (hi - lo), 0.0), (float(hi), 3.0 / tree.diagonal)))
 
 
 def camera(tree: tspvol.Tree, azimuth: float = AZIMUTH, elevation: float = ELEVATION) -> tspvol.Camera:
@@ -89,8 +61,18 @@ def camera_json(c: tspvol.Camera) -> dict:
     return {"position": list(c.position), "look_at": list(c.look_at), "up": list(c.up), "height": c.height}
 
 
-def renderer(tree: tspvol.Tree, size: int, **kw) -> tspvol.Renderer:
-    return tspvol.Renderer(tree, size, size, camera(tree), look_for(tree).tspvol(), step=STEP, **kw)
+def settings(tree: tspvol.Tree, size: int, cam: tspvol.Camera | None = None) -> tspvol.RenderSettings:
+    """The frame every renderer of the harness draws: ``size`` x ``size``, the orbit camera at
+    AZIMUTH and ELEVATION (or ``cam``), :func:`look_for`'s transfer function, step STEP, no
+    shading."""
+    return tspvol.RenderSettings(size, size, camera=cam if cam is not None else camera(tree),
+                                 transfer_function=look_for(tree).tspvol(), step=STEP)
+
+
+def renderer(tree: tspvol.Tree, size: int, cam: tspvol.Camera | None = None, **kw) -> tspvol.Renderer:
+    """A fresh renderer (empty caches) of :func:`settings`; ``kw`` such as threads or
+    memory_budget."""
+    return tspvol.Renderer(tree, settings(tree, size, cam), **kw)
 
 
 def median(values) -> float:
@@ -101,13 +83,23 @@ def median_frame(frames: list[tspvol.Frame]) -> tspvol.Frame:
     return sorted(frames, key=lambda f: f.stats["ms"])[len(frames) // 2]
 
 
-def timed_cold(r: tspvol.Renderer, t: int, ts: float, tt: float, repeats: int) -> tspvol.Frame:
-    """The frame with the median time of ``repeats`` renders from an empty cache."""
-    frames = []
-    for _ in range(repeats):
-        r.clear_cache()
-        frames.append(r.render(t, ts, tt))
-    return median_frame(frames)
+def fastest(frames: list[tspvol.Frame]) -> tspvol.Frame:
+    """The frame of the shortest time: noise on a shared machine only ever adds time."""
+    return min(frames, key=lambda f: f.stats["ms"])
+
+
+def rotated(names: list, k: int) -> list:
+    """``names`` starting at the ``k``-th (modulo their number): the order in which renderers
+    take turns at round or step ``k``, so that none always goes first."""
+    k %= len(names)
+    return names[k:] + names[:k]
+
+
+def take_turns(tasks: dict, rounds: int) -> None:
+    """Calls every task once per round (``task(round)``), the order rotating by one each round."""
+    for i in range(rounds):
+        for name in rotated(list(tasks), i):
+            tasks[name](i)
 
 
 def msps_per_core(samples: int, ms: float, threads: int) -> float:
@@ -116,28 +108,11 @@ def msps_per_core(samples: int, ms: float, threads: int) -> float:
 
 
 def quality(rgb: np.ndarray, reference_rgb: np.ndarray) -> dict:
-    """PSNR (dB, inf when identical), SSIM and mean LDR-FLIP (None without the flip-evaluator
-    package) of an RGB image over black against the reference."""
-    from skimage.metrics import peak_signal_noise_ratio, structural_similarity
-
+    """``tspvol.quality.compare`` of an RGB image over black (a peer's may leave [0, 1]: it is
+    clipped, as a display would) against the reference: psnr (dB, inf when identical), ssim,
+    flip (mean LDR-FLIP, None without the flip-evaluator package) and max_abs."""
     rgb = np.clip(np.asarray(rgb, dtype=np.float32), 0.0, 1.0)
-    with np.errstate(divide="ignore"):
-        psnr = float(peak_signal_noise_ratio(reference_rgb, rgb, data_range=1.0))
-    ssim = float(structural_similarity(reference_rgb, rgb, data_range=1.0, channel_axis=-1))
-    return {"psnr": psnr, "ssim": ssim, "flip": flip_error(rgb, reference_rgb),
-            "max_abs": float(np.abs(rgb - reference_rgb).max())}
-
-
-def flip_error(rgb: np.ndarray, reference_rgb: np.ndarray) -> float | None:
-    """Mean LDR-FLIP (NVIDIA's perceptual difference, 0 = identical, at its default 67 pixels
-    per degree) of two sRGB images in [0, 1], or None when flip-evaluator is not installed."""
-    try:
-        import flip_evaluator
-    except ImportError:
-        return None
-    ref = np.ascontiguousarray(np.clip(reference_rgb, 0.0, 1.0), dtype=np.float32)
-    test = np.ascontiguousarray(rgb, dtype=np.float32)
-    return float(flip_evaluator.evaluate(ref, test, "LDR")[1])
+    return _quality.compare(reference_rgb, rgb)
 
 
 def fmt_flip(f) -> str:
@@ -145,7 +120,7 @@ def fmt_flip(f) -> str:
 
 
 def frame_quality(frame: tspvol.Frame, reference_rgb: np.ndarray) -> dict:
-    return quality(black_rgb(frame), reference_rgb)
+    return quality(over_black(frame), reference_rgb)
 
 
 def save_png(path: Path, rgb: np.ndarray) -> None:

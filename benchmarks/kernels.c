@@ -1,5 +1,7 @@
 /* Two small kernels that bound what a CPU renderer can reach on this machine, compiled by the
- * harness (cc -O3 -fopenmp, no -march, as the extension is built) and called through ctypes.
+ * harness twice (cc -O3 -fopenmp with no -march, as the extension is built, and with
+ * -march=native, the instructions tspvol's eight-lane march selects at run time) and called
+ * through ctypes.
  *
  * stream_*: memory bandwidth in the manner of McCalpin's STREAM (read, copy, triad) over
  * arrays much larger than the caches.

@@ -326,7 +326,6 @@ def main(argv: list[str] | None = None) -> dict:
     os.makedirs(os.path.dirname(os.path.abspath(args.output)), exist_ok=True)
     with open(args.output, "w") as f:
         f.write(text + "\n")
-    print(text)
     return result
 
 
@@ -339,7 +338,7 @@ if __name__ == "__main__":
             out = child_render(rest[0], bool(int(rest[1])), float(rest[2]), float(rest[3]))
         print(json.dumps(out))
     else:
-        main()
+        print(json.dumps(main(), indent=1))
 
 
 def _size(image) -> str:

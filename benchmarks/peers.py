@@ -32,11 +32,11 @@ from pathlib import Path
 import numpy as np
 
 import tspvol
-from tspvol.demo import black_rgb
+from tspvol.quality import over_black
 
 import ceiling
 from common import (RESULTS, ROOT, STEP, Look, camera, camera_json, cpu_count, load_average, look_for, median,
-                    msps_per_core, quality, save_png)
+                    msps_per_core, quality, renderer, rotated, save_png, take_turns)
 
 WORKER = Path(__file__).resolve().parent / "peer_worker.py"
 PEERS = {
@@ -187,15 +187,6 @@ def montage(entries: list[tuple[str, Path]], path: Path, title: str) -> str:
     return _rel(path)
 
 
-def _round_robin(tasks: dict, rounds: int) -> None:
-    """Calls every task once per round, the order rotating by one each round."""
-    names = list(tasks)
-    for i in range(rounds):
-        k = i % len(names)
-        for name in names[k:] + names[:k]:
-            tasks[name](i)
-
-
 def _finish_peers(running: dict, errors: dict, log: dict, keep: dict, reference: dict[str, np.ndarray], tag: str) -> dict:
     """Each peer's report: times of its counted frames, threads, and its kept images saved as
     PNG beside ours with their error against tspvol's reference image of the same frame."""
@@ -243,8 +234,8 @@ def single_volume(n: int, size: int, repeats: int, work: Path, only=None) -> dic
     np.save(data_path, data)
     running, errors = start_peers(data_path, look, size, work, only)
 
-    parallel = tspvol.Renderer(tree, size, size, cams[0], look.tspvol(), step=STEP)
-    serial = tspvol.Renderer(tree, size, size, cams[0], look.tspvol(), step=STEP, threads=1)
+    parallel = renderer(tree, size, cams[0])
+    serial = renderer(tree, size, cams[0], threads=1)
     log: dict[str, list] = {}
     kept: dict[str, object] = {}
 
@@ -259,14 +250,15 @@ def single_volume(n: int, size: int, repeats: int, work: Path, only=None) -> dic
                 kept[name] = frame
         return task
 
-    def march_task(name, threads):
+    def march_task(name, build, threads):
         def task(i):
             if i == 0:
                 return  # nothing to set up
-            m = ceiling.march(data[0], look, cams[i], size, STEP, threads, 1)
+            m = ceiling.march(data[0], look, cams[i], size, STEP, threads, 1, build=build)
             if m is None:
                 return
-            log.setdefault(name, []).append({"ms": m["ms"], "cpu_ms": None, "samples": m["samples"]})
+            log.setdefault(name, []).append({"ms": m["ms"], "cpu_ms": None, "samples": m["samples"],
+                                             "compile": m["compile"]})
             if i == 1:
                 kept[name] = m["image"]
         return task
@@ -283,18 +275,19 @@ def single_volume(n: int, size: int, repeats: int, work: Path, only=None) -> dic
              "tspvol_render": tspvol_task("tspvol_render", parallel, False),
              "tspvol_reference_1thread": tspvol_task("tspvol_reference_1thread", serial, True),
              "tspvol_render_1thread": tspvol_task("tspvol_render_1thread", serial, False)}
-    if ceiling.kernels() is not None:
-        for threads in sorted({1, cpu_count()}):
-            tasks[f"march_{threads}"] = march_task(f"march_{threads}", threads)
+    for build in ceiling.BUILDS:
+        if ceiling.kernels(build) is not None:
+            for threads in sorted({1, cpu_count()}):
+                tasks[f"march_{build}_{threads}"] = march_task(f"march_{build}_{threads}", build, threads)
     tasks.update({name: peer_task(name, peer) for name, peer in running.items()})
-    _round_robin(tasks, len(cams))
+    take_turns(tasks, len(cams))
 
     tag = f"volume{n}"
-    reference = {"base": black_rgb(kept["tspvol_reference"])}
+    reference = {"base": over_black(kept["tspvol_reference"])}
     pngs = {"reference": RESULTS / "peers" / f"{tag}_base_tspvol_reference.png",
             "render": RESULTS / "peers" / f"{tag}_base_tspvol_render.png"}
     save_png(pngs["reference"], reference["base"])
-    save_png(pngs["render"], black_rgb(kept["tspvol_render"]))
+    save_png(pngs["render"], over_black(kept["tspvol_render"]))
     out["images"] = {k: _rel(v) for k, v in pngs.items()}
 
     def summary(name, threads):
@@ -307,11 +300,12 @@ def single_volume(n: int, size: int, repeats: int, work: Path, only=None) -> dic
 
     out["tspvol_reference"] = summary("tspvol_reference", parallel.threads)
     out["tspvol_render"] = {**summary("tspvol_render", parallel.threads),
-                            **quality(black_rgb(kept["tspvol_render"]), reference["base"]),
+                            **quality(over_black(kept["tspvol_render"]), reference["base"]),
                             "images_reused": sum(f["images_reused"] for f in log["tspvol_render"])}
     out["tspvol_reference_1thread"] = summary("tspvol_reference_1thread", 1)
     out["tspvol_render_1thread"] = summary("tspvol_render_1thread", 1)
-    out["march"] = [{**summary(name, int(name.split("_")[1])), **quality(kept[name][..., :3], reference["base"])}
+    out["march"] = [{**summary(name, int(name.split("_")[2])), "build": name.split("_")[1],
+                     "compile": log[name][0]["compile"], **quality(kept[name][..., :3], reference["base"])}
                     for name in tasks if name.startswith("march_")]
 
     out["peers"] = _finish_peers(running, errors, log, {"base": work / "base_{name}.npy"}, reference, tag)
@@ -349,20 +343,19 @@ def animation(size: int, steps_stride: int, temporal_tol: float, work: Path, qui
     for peer in running.values():
         peer.ask({"t": warm_t, "camera": camera_json(cam)})
 
-    runs = {"tspvol_reference": (tspvol.Renderer(tree, size, size, cam, look.tspvol(), step=STEP), None),
-            "tspvol_render_tt0": (tspvol.Renderer(tree, size, size, cam, look.tspvol(), step=STEP), 0.0),
-            "tspvol_render": (tspvol.Renderer(tree, size, size, cam, look.tspvol(), step=STEP), temporal_tol)}
+    runs = {"tspvol_reference": (renderer(tree, size, cam), None),
+            "tspvol_render_tt0": (renderer(tree, size, cam), 0.0),
+            "tspvol_render": (renderer(tree, size, cam), temporal_tol)}
     log: dict[str, list] = {name: [] for name in list(runs) + list(running)}
     frames: dict[str, dict] = {name: {} for name in runs}
     for t in range(steps):
         order = list(runs) + (list(running) if t in timed_steps else [])
-        k = t % len(order)
-        for name in order[k:] + order[:k]:
+        for name in rotated(order, t):
             if name in runs:
                 r, tt = runs[name]
                 ms, cpu, f = timed(lambda: r.render_reference(t) if tt is None else r.render(t, 0.0, tt))
                 log[name].append({"t": t, "ms": ms, "cpu_ms": cpu, "images_reused": f.stats["images_reused"]})
-                frames[name][t] = black_rgb(f)
+                frames[name][t] = over_black(f)
             else:
                 keep = str(work / f"shock_{name}.npy") if t == keep_t else None
                 answer = running[name].ask({"t": t, "camera": camera_json(cam), "keep": keep})
@@ -382,17 +375,18 @@ def animation(size: int, steps_stride: int, temporal_tol: float, work: Path, qui
                      min_ssim=float(min(x["ssim"] for x in q)))
         out[name] = d
 
-    reference_png = RESULTS / "peers" / f"shock_t{keep_t}_tspvol_reference.png"
-    render_png = RESULTS / "peers" / f"shock_t{keep_t}_tspvol_render_tt{temporal_tol:g}.png"
+    tag = "quick_shock" if quick else "shock"  # a smoke run never overwrites the images BENCHMARKS.md shows
+    reference_png = RESULTS / "peers" / f"{tag}_t{keep_t}_tspvol_reference.png"
+    render_png = RESULTS / "peers" / f"{tag}_t{keep_t}_tspvol_render_tt{temporal_tol:g}.png"
     save_png(reference_png, references[keep_t])
     save_png(render_png, frames["tspvol_render"][keep_t])
     out["images"] = {"reference": _rel(reference_png), "render": _rel(render_png)}
     out["peers"] = _finish_peers(running, errors, log, {f"t{keep_t}": work / "shock_{name}.npy"},
-                                 {f"t{keep_t}": references[keep_t]}, "shock")
+                                 {f"t{keep_t}": references[keep_t]}, tag)
     out["montage"] = montage([("tspvol reference", reference_png), (f"tspvol render, tt {temporal_tol:g}", render_png)]
                              + [(name, ROOT / p["images"][f"t{keep_t}"]["png"]) for name, p in out["peers"].items()
                                 if p.get("images", {}).get(f"t{keep_t}")],
-                             RESULTS / "peers" / "shock_montage.png", f"{out['dataset']}, step {keep_t}, {size} x {size}")
+                             RESULTS / "peers" / f"{tag}_montage.png", f"{out['dataset']}, step {keep_t}, {size} x {size}")
     out["load_after"] = load_average()
     return out
 

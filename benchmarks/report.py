@@ -50,6 +50,17 @@ DIFFERENCES = [
 ]
 
 
+def _source(source: dict) -> str:
+    """The commit the run measured, as the report's first words say it."""
+    if not source.get("commit"):
+        return "a tree that is not a git checkout (commit unknown)"
+    text = f"commit `{source['commit'][:10]}`"
+    if source.get("changed"):
+        shown = ", ".join(f"`{f}`" for f in source["changed"][:5]) + (", ..." if len(source["changed"]) > 5 else "")
+        text += f" **with uncommitted changes** to {shown}"
+    return text
+
+
 def _ratio(a, b) -> str:
     return "-" if not a or not b else f"{a / b:.2f}"
 
@@ -175,8 +186,8 @@ def _ceiling(ceil: dict, single: dict) -> list[str]:
         d = s[key]
         lines.append(f"| {label} | {d['threads']} | {d['ms']:.0f} | {d['msps_per_thread']:.1f} |")
     for d in s.get("march", []):
-        lines.append(f"| plain C ray march, same samples (`{ceil['bandwidth'].get('c_compile', 'cc')}`) | {d['threads']} | "
-                     f"{d['ms']:.0f} | {d['msps_per_thread']:.1f} |")
+        lines.append(f"| plain C ray march, same samples, {d.get('build', 'baseline')} build (`{d.get('compile', 'cc')}`) | "
+                     f"{d['threads']} | {d['ms']:.0f} | {d['msps_per_thread']:.1f} |")
     lim = ceil["limits"]
     lines += ["", f"- The frame's compulsory traffic, the {lim['volume_mb']:.0f} MB volume read once, takes "
               f"{lim['floor_ms']:.1f} ms at {lim['read_gbs']:.1f} GB/s: tspvol's reference frame takes "
@@ -184,12 +195,19 @@ def _ceiling(ceil: dict, single: dict) -> list[str]:
               f"- A loop fetching every sample's 8 float32 corners from memory (32 bytes, no cache reuse) would run at "
               f"{lim['streaming_msps_per_core']:.0f} M samples/s per core at that bandwidth; tspvol's reference renderer "
               f"runs at {lim['reference_msps_per_core']:.1f} on one thread ({100 * lim['reference_fraction_of_streaming']:.1f}% of it)."]
-    if s.get("march"):
-        m1 = s["march"][0]
+    one_thread = [d for d in s.get("march", []) if d["threads"] == 1]
+    if one_thread:
+        m1 = one_thread[0]
+        ref1, tsp1 = s["tspvol_reference_1thread"]["msps_per_thread"], s["tspvol_render_1thread"]["msps_per_thread"]
+        speeds = "; ".join(f"against the {d.get('build', 'baseline')} build (`{d.get('compile', 'cc')}`) the reference "
+                           f"renderer runs at {ref1 / d['msps_per_thread']:.2f} and `Renderer.render` at "
+                           f"{tsp1 / d['msps_per_thread']:.2f} times its speed" for d in one_thread)
         lines.append(f"- The plain C ray march takes {m1['samples'] / 1e6:.2f} M samples (tspvol "
                      f"{s['tspvol_reference']['samples'] / 1e6:.2f} M) and its image is {fmt_psnr(m1['psnr'])} dB from "
-                     f"tspvol's reference, so it does the same work; tspvol's reference renderer on one thread runs at "
-                     f"{s['tspvol_reference_1thread']['msps_per_thread'] / m1['msps_per_thread']:.2f} times its speed.")
+                     f"tspvol's reference, so it does the same work. It is compiled twice: baseline (no `-march`: SSE2, "
+                     f"as a portable wheel is built) and native (`-march=native`: the AVX2 and FMA that tspvol's "
+                     f"eight-lane march selects at run time), so the native build is the like-for-like comparison. "
+                     f"On one thread, {speeds}.")
     return lines
 
 
@@ -219,14 +237,17 @@ def _tables(name: str, d: dict, spec: dict | None) -> list[str]:
         p = spec["paper_table2"]
         lines += ["", f"Paper: {p['mb']} MB, {p['percent']}% of data, {p['build_s']} s (16^3 blocks)."]
     th = d["throughput"]
-    lines += ["", f"**Throughput** (step {th['step']}, tolerance 0, {th['threads']} threads):", "",
+    rounds = d.get("rounds", 3)
+    lines += ["", f"**Throughput** (step {th['step']}, tolerance 0, {th['threads']} threads; the two take turns, "
+              f"each from a fresh renderer every round, best of {rounds} rounds):", "",
               "| renderer | ms | M samples/s/thread |", "|---|---|---|",
               f"| reference (monolithic) | {th['reference_ms']:.1f} | {th['reference_msps_per_core']:.1f} |",
-              f"| TSP `Renderer.render`, cold cache | {th['tsp_ms']:.1f} | {th['tsp_msps_per_core']:.1f} |",
+              f"| TSP `Renderer.render`, fresh renderer (cold caches) | {th['tsp_ms']:.1f} | {th['tsp_msps_per_core']:.1f} |",
               "", f"TSP / reference speed: {th['tsp_over_reference_speed']:.2f}x; image error {fmt_psnr(th['tsp_psnr'])} dB, "
               f"max |difference| {th['max_abs_diff']:.1e}.", ""]
     paper_s = spec.get("paper_spatial_speedup", [None] * len(d["spatial"]))
-    lines += ["**One step at four spatial tolerances (paper Tables 3-5)**, step 0, cold cache:", "",
+    lines += [f"**One step at four spatial tolerances (paper Tables 3-5)**, step 0, every render from a fresh renderer "
+              f"(cold caches); the tolerances take turns, the order rotating by round, best of {rounds} rounds:", "",
               "| spatial tol | ms | speed-up | paper speed-up | PSNR dB | SSIM | FLIP | MEAN / DATA / skipped |",
               "|---|---|---|---|---|---|---|---|"]
     for row, paper in zip(d["spatial"], paper_s):
@@ -234,8 +255,9 @@ def _tables(name: str, d: dict, spec: dict | None) -> list[str]:
                      f"{fmt_psnr(row['psnr'])} | {row['ssim']:.4f} | {fmt_flip(row.get('flip'))} | "
                      f"{row['items_mean']} / {row['items_data']} / {row['items_skipped']} |")
     tmp = d["temporal"]
+    warming = tmp.get("warming", "warm cache")
     lines += ["", f"**Stepping through time at temporal tolerance {tmp['temporal_tol']} (paper Tables 6-8)**, "
-              "spatial tolerance 0, warm cache:", "",
+              f"spatial tolerance 0, {tmp.get('rounds', rounds)} rounds: {warming}.", "",
               "| step | ms at tt=0 | ms | speed-up | paper speed-up | images reused / rendered | PSNR dB | SSIM | FLIP |",
               "|---|---|---|---|---|---|---|---|---|"]
     paper = dict(zip(spec.get("steps", []), spec.get("paper_temporal_speedup", [])))
@@ -244,9 +266,15 @@ def _tables(name: str, d: dict, spec: dict | None) -> list[str]:
             lines.append(f"| {row['t']} | {row['ms_tt0']:.1f} | {row['ms']:.1f} | {row['speedup']:.2f} | {paper.get(row['t'], '-')} | "
                          f"{row['images_reused']} / {row['images_rendered']} | {fmt_psnr(row['psnr'])} | {row['ssim']:.4f} | "
                          f"{fmt_flip(row.get('flip'))} |")
-    if tmp["mean_speedup_after_step0"]:
-        lines += ["", f"Mean speed-up over steps 1 to {shape[0] - 1}: {tmp['mean_speedup_after_step0']:.2f}x; whole "
-                  f"series {tmp['total_speedup']:.2f}x; worst listed frame {fmt_psnr(tmp['min_psnr_listed'])} dB."]
+    if "ms_total" in tmp:
+        lines.append(f"| all {shape[0]} steps | {tmp['ms_tt0_total']:.1f} | {tmp['ms_total']:.1f} | "
+                     f"{tmp['total_speedup']:.2f} (ratio of totals) | | | | | |")
+        lines += ["", f"Speed-up of the whole series, as the ratio of total times: **{tmp['total_speedup']:.2f}x**; mean "
+                  f"of the per-step ratios {tmp['mean_speedup']:.2f}x"
+                  + (f" (steps 1 to {shape[0] - 1}: {tmp['mean_speedup_after_step0']:.2f}x)" if tmp["mean_speedup_after_step0"] else "")
+                  + f". At step 0 both renderers do the same work (no image to reuse yet), so its ratio, "
+                  f"{tmp['speedup_step0']:.2f}, is the measurement's own error. Worst listed frame "
+                  f"{fmt_psnr(tmp['min_psnr_listed'])} dB."]
     lines.append("")
     return lines
 
@@ -257,42 +285,43 @@ def _tables(name: str, d: dict, spec: dict | None) -> list[str]:
 # load, unlike times on a shared machine. The build of the tree (~0.7 G) is in every count.
 # From the eight-lane march on, each entry also has its frame's M samples/s on one thread, the
 # best of three rounds in which the builds of all those steps took turns (one run, minutes).
+# (change, the commit that holds it (the early changes landed several to a commit), G instructions,
+# M samples/s or None). History: measured at those commits, never by a run of the harness.
 OPTIMISATIONS = [
     ("first version: libm floorf, saturating float-to-int casts, per-sample binary search over "
-     "the opacity points, step correction from a table over alpha", 9.36, None),
+     "the opacity points, step correction from a table over alpha", "3d018f7", 9.36, None),
     ("cell index by integer conversion instead of `floorf` (a libm call on baseline x86-64); "
-     "value-indexed classification table", 6.98, None),
-    ("unchecked float-to-int conversions in the sampler and the tables", 4.99, None),
+     "value-indexed classification table", "f20841a", 6.98, None),
+    ("unchecked float-to-int conversions in the sampler and the tables", "f20841a", 4.99, None),
     ("exact per-sample classification instead of the value table (the table was off by up to "
      "0.4 per channel on log scales and wide opacity ranges); trilinear weights instead of nested "
-     "lerps; branch-free opacity segments", 6.79, None),
-    ("truncation for the non-negative positions; opacity points counted in a fixed-length array", 6.30, None),
-    ("four rays at a time in the brick march (positions and interpolation four wide)", 6.10, None),
-    ("cell offsets in float arithmetic (no four-wide integer multiply on baseline x86-64)", 5.94, None),
-    ("a four-point fast path for the opacity count", 5.81, None),
+     "lerps; branch-free opacity segments", "3cd1ab3", 6.79, None),
+    ("truncation for the non-negative positions; opacity points counted in a fixed-length array", "16402bc", 6.30, None),
+    ("four rays at a time in the brick march (positions and interpolation four wide)", "16402bc", 6.10, None),
+    ("cell offsets in float arithmetic (no four-wide integer multiply on baseline x86-64)", "16402bc", 5.94, None),
+    ("a four-point fast path for the opacity count", "16402bc", 5.81, None),
     ("sample runs per box from truncated slab estimates with one sample of slack (no libm floor/ceil; "
-     "the exact walk on the float32 positions is unchanged)", 5.68, 34.8),
+     "the exact walk on the float32 positions is unchanged)", "ae0514d", 5.68, 34.8),
     ("eight rays at once in AVX2 (chosen at run time): positions, trilinear, opacity, step correction, "
      "colour and compositing eight wide, bit-identical to the scalar march; x-neighbour pairs and "
-     "16-byte colour rows by scalar loads (faster than `vgatherdps` here)", 2.61, 70.0),
-    ("the sample runs of eight rays at once (f32 slab estimate, exact walks eight wide)", 2.35, 76.6),
-    ("cell offsets through memory into scalar loads; fixed counts for two and four opacity points", 2.28, 80.5),
-    ("one wrapped base offset instead of three subtractions per sample", 2.27, 82.2),
-    ("tiles of 4 x 2 rays instead of rows of eight (fewer idle lanes)", 2.20, 86.6),
-    ("step correction 1 - sqrt(1 - alpha) for the default step 1/2 (exact, and cheaper than the table)",
-     2.06, 90.8),
-    ("the eye (perspective) or direction (orthographic) computed once per view, not per ray", 2.04, 91.4),
+     "16-byte colour rows by scalar loads (faster than `vgatherdps` here)", "620c0ac", 2.61, 70.0),
+    ("the sample runs of eight rays at once (f32 slab estimate, exact walks eight wide)", "43bc619", 2.35, 76.6),
+    ("cell offsets through memory into scalar loads; fixed counts for two and four opacity points", "79dff50", 2.28, 80.5),
+    ("one wrapped base offset instead of three subtractions per sample", "e70a8c1", 2.27, 82.2),
+    ("tiles of 4 x 2 rays instead of rows of eight (fewer idle lanes)", "f5fb8ef", 2.20, 86.6),
+    ("step correction 1 - sqrt(1 - alpha) for the default step 1/2 (exact, and cheaper than the table)", "8ebce89", 2.06, 90.8),
+    ("the eye (perspective) or direction (orthographic) computed once per view, not per ray", "cfc9e9c", 2.04, 91.4),
     ("samples where no lane shows skip colour and compositing; shaded frames in the eight-lane march "
      "(the skip, side by side with and without it in another run: 5% slower on this frame, where every "
      "sample shows; 24% faster with the opacity ramp moved so that about 60% of the voxels are "
-     "transparent)", 2.01, None),
+     "transparent)", "325ace9", 2.01, None),
 ]
 
 
 # The second series, on the frame `profile_render` now draws (the peer frame's shape: 256^3, 512 x 512,
 # 44.6 M samples, a 256-entry colour table, bricks resident, a new camera each frame): each build's
 # M samples/s on one thread, all builds taking turns in the same rounds of one run (best of the rounds):
-# (change, commit, M samples/s).
+# (change, commit, M samples/s). History, like the first series.
 OPTIMISATIONS_2 = [
     ("the eight-lane march as the first series left it", "aa3127e", 85.0),
     ("each lane walks its own run from its own first sample (lanes start together); the classifier's "
@@ -311,7 +340,10 @@ OPTIMISATIONS_2 = [
 
 
 def _optimisations() -> list[str]:
-    lines = ["## Optimisation log", "",
+    lines = ["## Optimisation log (history)", "",
+             "**These figures are history, not figures of this run**: each was measured at the commit named beside "
+             "it, in runs before this one (so they are not stamped with this page's commit, and the code has changed "
+             "since). They are kept to show what each change bought; this run's figures are the sections above.", "",
              "Instructions for one frame of the core's `profile_render` example as it was then (256 x 128 x 128 grid, 512 x 512, "
              "22.2 M samples, tolerance 0, one thread), counted with `valgrind --tool=callgrind` after each change; "
              "instruction counts repeat exactly whatever the machine's load, unlike times here. Every step keeps the "
@@ -320,14 +352,14 @@ def _optimisations() -> list[str]:
              "the eight-lane march, each brick's samples are the scalar march's bit for bit. From the last scalar step on, the table also gives the frame's M samples/s on one "
              "thread: all those builds took turns in three rounds of one run (best of the three; the rounds agreed "
              "within 0.3), so these are side-by-side figures.", "",
-             "| change | G instructions | per sample | M samples/s, 1 thread |", "|---|---|---|---|"]
-    for change, g, msps in OPTIMISATIONS:
-        lines.append(f"| {change} | {g:.2f} | {g * 1e9 / 22.17e6:.0f} | {'' if msps is None else f'{msps:.1f}'} |")
+             "| change | commit | G instructions | per sample | M samples/s, 1 thread |", "|---|---|---|---|---|"]
+    for change, commit, g, msps in OPTIMISATIONS:
+        lines.append(f"| {change} | `{commit}` | {g:.2f} | {g * 1e9 / 22.17e6:.0f} | {'' if msps is None else f'{msps:.1f}'} |")
     lines += ["", "Per sample counts include the tree's build. Shaded frames take the same "
-              "eight-lane march (gradient and Blinn-Phong eight wide): the shaded `profile_render` frame went from "
-              "12.6 to 34.5 M samples/s on one thread (runs minutes apart); on the peer-shaped frame below, the gradient "
-              "written as a closure inside the march (as a function of its own it was not inlined) took shaded frames "
-              "from 39.3 to 43.9 M samples/s (side by side, best of two rounds).", ""]
+              "eight-lane march (gradient and Blinn-Phong eight wide, `529037c`): the shaded `profile_render` frame went "
+              "from 12.6 to 34.5 M samples/s on one thread (runs minutes apart); on the peer-shaped frame below, the "
+              "gradient written as a closure inside the march (`973a870`; as a function of its own it was not inlined) "
+              "took shaded frames from 39.3 to 43.9 M samples/s (side by side, best of two rounds).", ""]
     if OPTIMISATIONS_2:
         lines += ["Then on the frame `profile_render` draws now, shaped like the peer frame above (a smooth 256^3 "
                   "field, 512 x 512, 44.6 M samples, a 256-entry colour table, the same kind of opacity ramp, "
@@ -346,12 +378,14 @@ def write(results: dict, path: Path) -> None:
     _BASE = path.resolve().parent
     m = results["machine"]
     sizes = "small sizes (a smoke run)" if results["quick"] else "the paper's sizes"
+    source = results.get("source") or {}
     single, anim = results["peers"]["single"], results["peers"]["animation"]
     cmds = " then ".join(f"`{c}`" for c in results["commands"])
     lines = [
         "# Benchmarks",
         "",
-        f"Generated by `benchmarks/run.py` on {results['date']}: {m['cpu']}, {m['cores']} cores ({m['usable_cores']} usable), "
+        f"Generated by `benchmarks/run.py` from {_source(source)}, on {results.get('started', results['date'])}: "
+        f"{m['cpu']}, {m['cores']} cores ({m['usable_cores']} usable), "
         f"Python {m['python']}, {m['platform']}. Commands: {cmds}. The run took {results['seconds']:.0f} s; the "
         f"1-minute load average was {results['load_start']:.1f} at its start and {results['load_end']:.1f} at its end "
         "(other work on the machine slows every renderer alike; all timings in a ratio come from this one run, "
@@ -366,6 +400,8 @@ def write(results: dict, path: Path) -> None:
         "shading.",
         "",
         "## Summary",
+        "",
+        f"Every figure of this summary comes from this run, of {_source(source)}.",
         "",
     ]
     lines += _goal(single)

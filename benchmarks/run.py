@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import datetime as dt
 import json
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -56,6 +57,25 @@ def limits(bw: dict, single: dict) -> dict:
             "reference_fraction_of_streaming": ref1 / streaming}
 
 
+#: Outputs of the harness itself: changes to them do not make the measured code differ from the commit.
+OUTPUTS = ("BENCHMARKS.md", "benchmarks/results/")
+
+
+def source() -> dict:
+    """The commit being measured (``git rev-parse HEAD``) and the tracked files that differ
+    from it, outputs of the harness left out; commit None outside a git checkout."""
+    def git(*args):
+        return subprocess.run(["git", *args], cwd=ROOT, capture_output=True, text=True, check=True).stdout
+
+    try:
+        commit = git("rev-parse", "HEAD").strip()
+        status = git("status", "--porcelain", "--untracked-files=no").splitlines()
+    except (OSError, subprocess.CalledProcessError):
+        return {"commit": None, "changed": []}
+    changed = [line[3:] for line in status if not line[3:].startswith(OUTPUTS)]
+    return {"commit": commit, "changed": changed}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="small data sizes, no peers (a smoke run, under a minute)")
@@ -67,7 +87,8 @@ def main() -> None:
     args.out.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
     command = "python benchmarks/run.py" + (" --quick" if args.quick else "") + (" --no-peers" if args.no_peers else "")
-    results: dict = {"date": dt.date.today().isoformat(), "machine": machine(), "tspvol": getattr(tspvol, "__version__", "?"),
+    results: dict = {"date": dt.date.today().isoformat(), "started": dt.datetime.now().astimezone().isoformat(timespec="minutes"),
+                     "source": source(), "machine": machine(), "tspvol": getattr(tspvol, "__version__", "?"),
                      "load_start": load_average(), "quick": args.quick, "datasets": {}}
     cached = simdata.load()
 

@@ -3,13 +3,12 @@ beside its own tolerance-0 baseline in the same run and paired with its image er
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import numpy as np
 
 import tspvol
-from tspvol.demo import black_rgb
+from tspvol.quality import mse, over_black, psnr_of_mse
 
 from common import median_frame, renderer
 
@@ -19,21 +18,13 @@ TOLERANCES = [0.0, 0.001, 0.002, 0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 0.8, 0.
 QUICK_TOLERANCES = [0.0, 0.01, 0.1, 0.8]
 
 
-def psnr_of_mse(mse: float) -> float:
-    return math.inf if mse == 0 else 10.0 * math.log10(1.0 / mse)
-
-
-def mse(a: np.ndarray, b: np.ndarray) -> float:
-    return float(np.mean((np.clip(a, 0, 1).astype(np.float64) - b) ** 2))
-
-
 def sweep_dataset(tree: tspvol.Tree, size: int, tolerances: list[float], repeats: int) -> dict:
     """Both sweeps on one tree. The tolerances take turns (frame by frame, the order rotating) so
     that a drift in the machine's load does not favour one end of the curve."""
     steps = tree.steps
     t_mid = steps // 2
     r = renderer(tree, size)
-    references = [black_rgb(r.render_reference(t)).astype(np.float64) for t in range(steps)]
+    references = [over_black(r.render_reference(t)).astype(np.float64) for t in range(steps)]
     n = len(tolerances)
 
     # Spatial: one step, cold cache, the median of `repeats` frames per tolerance.
@@ -45,7 +36,7 @@ def sweep_dataset(tree: tspvol.Tree, size: int, tolerances: list[float], repeats
     spatial = []
     for ts, fs in zip(tolerances, frames):
         f = median_frame(fs)
-        spatial.append({"tol": ts, "ms": f.stats["ms"], "psnr": psnr_of_mse(mse(black_rgb(f), references[t_mid])),
+        spatial.append({"tol": ts, "ms": f.stats["ms"], "psnr": psnr_of_mse(mse(over_black(f), references[t_mid])),
                         "items_mean": f.stats["items_mean"], "items_data": f.stats["items_data"]})
     for row in spatial:
         row["speedup"] = spatial[0]["ms"] / row["ms"]
@@ -59,7 +50,7 @@ def sweep_dataset(tree: tspvol.Tree, size: int, tolerances: list[float], repeats
             f = renderers[k].render(t, 0.0, tolerances[k])
             totals[k] += f.stats["ms"]
             reused[k] += f.stats["images_reused"]
-            errors[k].append(mse(black_rgb(f), references[t]))
+            errors[k].append(mse(over_black(f), references[t]))
     temporal = [{"tol": tt, "ms_total": total, "ms_per_step": total / steps, "psnr": psnr_of_mse(float(np.mean(err))),
                  "min_psnr": psnr_of_mse(max(err)), "images_reused": used}
                 for tt, total, err, used in zip(tolerances, totals, errors, reused)]

@@ -10,12 +10,13 @@ import time
 import numpy as np
 
 import tspvol
-from tspvol.demo import black_rgb
+from tspvol.quality import over_black
 
-from common import frame_quality, median_frame, msps_per_core, renderer, timed_cold
+from common import fastest, frame_quality, msps_per_core, renderer, rotated, take_turns
 
 IMAGE = 300  # the paper's image size
-REPEATS = 3
+#: Every timed figure of the tables is the best of this many rounds.
+ROUNDS = 3
 
 # Per data set: constructor arguments (full, quick), the paper's spatial tolerances (Tables
 # 3-5), temporal tolerance (Tables 6-8) and the steps its tables list.
@@ -56,7 +57,7 @@ def make(name: str, quick: bool) -> np.ndarray:
 def bench(data: np.ndarray, spec: dict, quick: bool) -> dict:
     """Every table for one ``(T, nz, ny, nx)`` series; ``spec`` gives the tolerances and the
     steps to list (default every fifth)."""
-    out: dict = {"shape": list(data.shape)}
+    out: dict = {"shape": list(data.shape), "rounds": ROUNDS}
 
     builds = {}
     for brick in (16, 32):
@@ -77,46 +78,86 @@ def bench(data: np.ndarray, spec: dict, quick: bool) -> dict:
 
     def reference(t):
         if t not in references:
-            references[t] = black_rgb(r.render_reference(t))
+            references[t] = over_black(r.render_reference(t))
         return references[t]
 
-    # Throughput: reference ray march and the TSP renderer at tolerance 0, same frame.
-    t_mid = steps // 2
-    ref = median_frame([r.render_reference(t_mid) for _ in range(REPEATS)])
-    tsp = timed_cold(r, t_mid, 0.0, 0.0, REPEATS)
-    out["throughput"] = {
-        "step": t_mid, "threads": r.threads,
-        "reference_ms": ref.stats["ms"], "reference_msps_per_core": msps_per_core(ref.stats["samples"], ref.stats["ms"], r.threads),
-        "tsp_ms": tsp.stats["ms"], "tsp_msps_per_core": msps_per_core(tsp.stats["samples"], tsp.stats["ms"], r.threads),
+    out["throughput"] = throughput(tree, steps // 2)
+    out["spatial"] = spatial(tree, spec["spatial"], reference)
+    out["temporal"] = temporal(tree, spec["temporal"], listed if not quick else list(range(steps)), reference)
+    return out
+
+
+def throughput(tree: tspvol.Tree, t: int) -> dict:
+    """The reference ray march and the TSP renderer at tolerance 0 on the same frame, taking
+    turns (the order rotating by round), each from a fresh renderer every round; best of
+    ROUNDS."""
+    frames: dict[str, list] = {"reference": [], "tsp": []}
+    tasks = {"reference": lambda i: frames["reference"].append(renderer(tree, IMAGE).render_reference(t)),
+             "tsp": lambda i: frames["tsp"].append(renderer(tree, IMAGE).render(t, 0.0, 0.0))}
+    take_turns(tasks, ROUNDS)
+    ref, tsp = fastest(frames["reference"]), fastest(frames["tsp"])
+    threads = renderer(tree, IMAGE).threads
+    return {
+        "step": t, "threads": threads,
+        "reference_ms": ref.stats["ms"], "reference_msps_per_core": msps_per_core(ref.stats["samples"], ref.stats["ms"], threads),
+        "tsp_ms": tsp.stats["ms"], "tsp_msps_per_core": msps_per_core(tsp.stats["samples"], tsp.stats["ms"], threads),
         "tsp_over_reference_speed": ref.stats["ms"] / tsp.stats["ms"],
         "max_abs_diff": float(np.abs(tsp.image - ref.image).max()),
-        **{"tsp_" + k: v for k, v in frame_quality(tsp, black_rgb(ref)).items()},
+        **{"tsp_" + k: v for k, v in frame_quality(tsp, over_black(ref)).items()},
     }
 
-    # Tables 3-5: one step at four spatial tolerances.
-    rows = []
-    base_ms = None
-    for ts in spec["spatial"]:
-        f = timed_cold(r, 0, ts, 0.0, REPEATS)
-        base_ms = base_ms or f.stats["ms"]
-        q = frame_quality(f, reference(0))
-        rows.append({"spatial_tol": ts, "ms": f.stats["ms"], "speedup": base_ms / f.stats["ms"], "psnr": q["psnr"], "ssim": q["ssim"],
-                     "flip": q["flip"], **{k: f.stats[k] for k in ("items_mean", "items_data", "items_skipped", "samples")}})
-    out["spatial"] = rows
 
-    # Tables 6-8: every step in order at tolerance 0 and at the temporal tolerance, each with a
-    # renderer of its own (warm cache over time), interleaved so both see the same machine.
-    exact, coherent = renderer(tree, IMAGE), renderer(tree, IMAGE)
+def spatial(tree: tspvol.Tree, tolerances: list[float], reference) -> list[dict]:
+    """Tables 3-5: step 0 at each spatial tolerance (tt = 0), cold: every render from a fresh
+    renderer (no partial image or brick cached). In each of ROUNDS rounds every tolerance
+    renders once, the order rotating by round; each tolerance's time is its best round."""
+    frames: dict[float, list] = {ts: [] for ts in tolerances}
+    tasks = {ts: (lambda i, ts=ts: frames[ts].append(renderer(tree, IMAGE).render(0, ts, 0.0))) for ts in tolerances}
+    take_turns(tasks, ROUNDS)
     rows = []
-    for t in range(steps):
-        f0 = exact.render(t, 0.0, 0.0)
-        f1 = coherent.render(t, 0.0, spec["temporal"])
-        q = frame_quality(f1, reference(t)) if t in listed or quick else {"psnr": None, "ssim": None, "flip": None}
+    base_ms = fastest(frames[tolerances[0]]).stats["ms"]
+    for ts in tolerances:
+        f = fastest(frames[ts])
+        q = frame_quality(f, reference(0))
+        rows.append({"spatial_tol": ts, "ms": f.stats["ms"], "speedup": base_ms / f.stats["ms"], "psnr": q["psnr"],
+                     "ssim": q["ssim"], "flip": q["flip"],
+                     **{k: f.stats[k] for k in ("items_mean", "items_data", "items_skipped", "samples")}})
+    return rows
+
+
+#: How the renderers of Tables 6-8 are warmed, for the report.
+TEMPORAL_WARMING = (
+    "each of the two renderers (tt=0 and the temporal tolerance) is made fresh, with empty caches, at the start "
+    "of each round and warmed only by the round itself: it renders steps 0, 1, ..., T-1 in order, its partial "
+    "images and bricks carried from step to step as in an animation. At every step the two take turns, the "
+    "order alternating from step to step and from round to round; each step's time is the best of the rounds")
+
+
+def temporal(tree: tspvol.Tree, tt: float, listed: list[int], reference) -> dict:
+    """Tables 6-8: every step in order at tolerance 0 and at ``tt`` (ts = 0), warmed as
+    TEMPORAL_WARMING says, over ROUNDS rounds; image error for the ``listed`` steps."""
+    series = {"tt0": 0.0, "tt": tt}
+    steps = tree.steps
+    best: list[dict] = [{} for _ in range(steps)]
+    for i in range(ROUNDS):
+        renderers = {name: renderer(tree, IMAGE) for name in series}
+        for t in range(steps):
+            for name in rotated(list(series), t + i):
+                f = renderers[name].render(t, 0.0, series[name])
+                if name not in best[t] or f.stats["ms"] < best[t][name].stats["ms"]:
+                    best[t][name] = f  # the pixels and counts are the same in every round
+    rows = []
+    for t, b in enumerate(best):
+        f0, f1 = b["tt0"], b["tt"]
+        q = frame_quality(f1, reference(t)) if t in listed else {"psnr": None, "ssim": None, "flip": None}
         rows.append({"t": t, "ms_tt0": f0.stats["ms"], "ms": f1.stats["ms"], "speedup": f0.stats["ms"] / f1.stats["ms"],
                      "images_reused": f1.stats["images_reused"], "images_rendered": f1.stats["images_rendered"],
                      "psnr": q["psnr"], "ssim": q["ssim"], "flip": q["flip"]})
-    out["temporal"] = {"temporal_tol": spec["temporal"], "listed": listed, "rows": rows,
-                       "mean_speedup_after_step0": statistics.mean(r_["speedup"] for r_ in rows[1:]) if steps > 1 else None,
-                       "total_speedup": sum(r_["ms_tt0"] for r_ in rows) / sum(r_["ms"] for r_ in rows),
-                       "min_psnr_listed": min(r_["psnr"] for r_ in rows if r_["psnr"] is not None)}
-    return out
+    ratios = [r_["speedup"] for r_ in rows]
+    return {"temporal_tol": tt, "listed": listed, "rows": rows, "rounds": ROUNDS, "warming": TEMPORAL_WARMING,
+            "ms_tt0_total": sum(r_["ms_tt0"] for r_ in rows), "ms_total": sum(r_["ms"] for r_ in rows),
+            "total_speedup": sum(r_["ms_tt0"] for r_ in rows) / sum(r_["ms"] for r_ in rows),
+            "mean_speedup": statistics.mean(ratios),
+            "mean_speedup_after_step0": statistics.mean(ratios[1:]) if steps > 1 else None,
+            "speedup_step0": ratios[0],
+            "min_psnr_listed": min(r_["psnr"] for r_ in rows if r_["psnr"] is not None)}

@@ -8,27 +8,52 @@ BIN := $(VENV)/bin
 export PATH := $(CURDIR)/$(BIN):$(HOME)/.cargo/bin:$(PATH)
 export VIRTUAL_ENV := $(CURDIR)/$(VENV)
 
-.PHONY: help venv build demo test test-rust test-python bench clean
+.PHONY: help python-floor venv venv-test build demo test test-rust test-python bench clean
 
 help: ## List the targets
 	@grep -E '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*## "}; {printf "  %-12s %s\n", $$1, $$2}'
 
-$(BIN)/python:
-	$(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --upgrade pip
+# pip without its chatter ("Requirement already satisfied", version notices), also when
+# maturin runs it.
+export PIP_QUIET := 1
+export PIP_DISABLE_PIP_VERSION_CHECK := 1
+# The requirements of the named groups of pyproject.toml ("runtime" = [project] dependencies,
+# else an optional-dependencies extra), one a line.
+REQUIREMENTS = $(BIN)/python -c "import sys, tomllib; p = tomllib.load(open('pyproject.toml', 'rb'))['project']; print('\n'.join(d for g in sys.argv[1:] for d in (p['dependencies'] if g == 'runtime' else p['optional-dependencies'][g])))"
+# Exits with a message unless the interpreter meets requires-python (">=X.Y") of pyproject.toml.
+PYTHON_FLOOR = -c "import re, sys, tomllib; floor = tomllib.load(open('pyproject.toml', 'rb'))['project']['requires-python']; need = tuple(int(n) for n in re.search(r'>=\s*([0-9.]+)', floor).group(1).split('.')); sys.exit(0 if sys.version_info[:len(need)] >= need else f'error: Python {sys.version.split()[0]} ({sys.executable}) is below requires-python {floor!r} of pyproject.toml')"
 
+python-floor: ## Check that the virtualenv's Python (before there is one, PYTHON's) meets requires-python
+	@$(if $(wildcard $(BIN)/python),$(BIN)/python,$(PYTHON)) $(PYTHON_FLOOR)
+
+$(BIN)/python:
+	@$(PYTHON) $(PYTHON_FLOOR) || { echo "error: $(PYTHON) cannot run the project (Python 3.11+ with tomllib)"; exit 1; }
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --upgrade pip
+
+# Runtime dependencies only (what build and demo need).
 $(VENV)/.deps: pyproject.toml | $(BIN)/python
 	@command -v cargo >/dev/null || { echo "error: cargo (Rust) is needed: https://rustup.rs"; exit 1; }
-	$(BIN)/python -m pip install --quiet "maturin>=1.5,<2" $$($(BIN)/python -c "import tomllib; p = tomllib.load(open('pyproject.toml', 'rb'))['project']; print(' '.join(repr(d) for d in p['dependencies'] + p['optional-dependencies']['test'] + p['optional-dependencies']['io']))" | tr -d "'")
+	@echo "pip install maturin and the runtime dependencies of pyproject.toml"
+	@$(REQUIREMENTS) runtime | xargs -d '\n' $(BIN)/python -m pip install "maturin>=1.5,<2"
 	touch $@
 
-venv: $(VENV)/.deps ## Create the virtualenv with every dependency
+# What the tests and the benchmarks add: pytest, the browser test, the readers' formats.
+$(VENV)/.deps-test: pyproject.toml $(VENV)/.deps
+	@echo "pip install the test and io extras of pyproject.toml"
+	@$(REQUIREMENTS) test io | xargs -d '\n' $(BIN)/python -m pip install
+	touch $@
+
+venv: $(VENV)/.deps ## Create the virtualenv with the runtime dependencies
+
+venv-test: $(VENV)/.deps-test ## Add the test dependencies (pytest, playwright, the readers' formats)
 
 build: venv ## Build the extension (release) and install tspvol into the virtualenv
 	$(BIN)/maturin develop --release --quiet
 
 demo: build ## Run the main job on the built-in shock data set (frames, movie, report in out/demo)
 	$(BIN)/tspvol demo --out out/demo
+	@$(BIN)/python -c "from tspvol.demo import locations; print(locations('out/demo'))"
 
 # The core's tests share target/ with the extension's release build, so its dependencies
 # (zarrs among them) compile once.
@@ -39,21 +64,21 @@ browser: ## Install Debian's chromium (for the browser test) if /usr/bin/chromiu
 	@test -x /usr/bin/chromium || (apt-get update -qq && apt-get install -y -qq chromium)
 .PHONY: browser
 
-test-python: build browser ## Run the Python tests
+test-python: build venv-test browser ## Run the Python tests
 	$(BIN)/python -m pytest -q tests
 
-test: venv test-rust test-python ## Install, build and pass every test (Rust and Python)
+test: python-floor venv-test test-rust test-python ## Install, build and pass every test (Rust and Python)
 
-bench: build ## Run the benchmarks and rewrite BENCHMARKS.md (with peers and simulation data when installed)
+bench: build venv-test ## Run the benchmarks and rewrite BENCHMARKS.md (with peers and simulation data when installed)
 	$(BIN)/python benchmarks/run.py
 
-bench-peers: venv ## Install the peer renderers the benchmarks compare with (VTK, yt; libOSMesa if missing) and FLIP
-	$(BIN)/python -m pip install --quiet vtk yt flip-evaluator
+bench-peers: venv-test ## Install the peer renderers the benchmarks compare with (VTK, yt; libOSMesa if missing) and FLIP
+	$(BIN)/python -m pip install vtk yt flip-evaluator
 	@ldconfig -p | grep -q libOSMesa || (apt-get update -qq && apt-get install -y -qq libosmesa6)
 
 bench-data: venv ## Solve PyClaw's 3-D Euler shock-bubble once into benchmarks/data/ (used by make bench)
 	@command -v gfortran >/dev/null || (apt-get update -qq && apt-get install -y -qq gfortran)
-	@$(BIN)/python -m pip show -q clawpack >/dev/null 2>&1 || $(BIN)/python -m pip install --quiet clawpack
+	@$(BIN)/python -m pip show clawpack >/dev/null 2>&1 || $(BIN)/python -m pip install clawpack
 	$(BIN)/python benchmarks/simdata.py
 .PHONY: bench-peers bench-data
 

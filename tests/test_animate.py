@@ -131,6 +131,17 @@ def test_the_label_and_colour_bar_are_burnt_in(tmp_path, tree):
     assert marked.frames == 1 and (marked.width, marked.height) == (96, 64)
 
 
+def test_the_axes_triad_is_burnt_in_unless_turned_off(tmp_path):
+    args = ["--steps", "2:3", "--width", 160, "--height", 120, "--brick", 16, "--no-label", "--no-colorbar"]
+    assert invoke("animate", TINY, "-o", tmp_path / "axes.gif", *args).exit_code == 0
+    assert invoke("animate", TINY, "-o", tmp_path / "plain.gif", *args, "--no-axes").exit_code == 0
+    a = iio.imread(tmp_path / "axes.gif", index=None)[0][..., :3].astype(int)
+    b = iio.imread(tmp_path / "plain.gif", index=None)[0][..., :3].astype(int)
+    changed = np.abs(a - b).sum(axis=2) > 60
+    assert changed[-40:, :40].sum() > 30  # the triad, bottom left
+    assert changed[:60, :].mean() < 0.01  # and nothing else (up to the GIF palette)
+
+
 def test_parse_steps():
     assert parse_steps("0:30", 30) == range(0, 30)
     assert parse_steps(":", 5) == range(5)

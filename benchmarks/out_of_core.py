@@ -61,10 +61,11 @@ def has_prefetch() -> bool:
 
 
 def renderer(tree, prefetch: bool | None, **kw):
+    """A renderer of IMAGE x IMAGE frames with the default camera and transfer function."""
     tspvol = _tspvol()
     if has_prefetch():
         kw["prefetch"] = bool(prefetch)
-    return tspvol.Renderer(tree, IMAGE, IMAGE, **kw)
+    return tspvol.Renderer(tree, tspvol.RenderSettings(IMAGE, IMAGE), **kw)
 
 
 def du(path: str) -> int:

@@ -571,7 +571,8 @@ def _md_table6(t6: dict, steps: int) -> list[str]:
         f"Paper, steps {', '.join(map(str, p['step']))}: {', '.join(f'{s:g}' for s in p['seconds'])} s, speed-ups "
         f"{', '.join(f'{s:.2f}' for s in p['speedup'])}. The paper divides by the time of the full render of step 0; "
         f"our speed-up divides the same step's time at tt=0 by its time at tt={tt:g}. Each time is the fastest "
-        f"of {ANIMATION_REPEATS} runs of the whole animation, each from fresh renderers.",
+        f"of {ANIMATION_REPEATS} runs of the whole animation, each from fresh renderers, the series taking turns "
+        "at every step in an order that rotates from step to step (none always first).",
         "",
     ]
     return lines
@@ -607,7 +608,8 @@ def _md_notes() -> list[str]:
         "## Notes",
         "",
         "- PSNR and SSIM compare each frame with the reference renderer's frame of the same step, as RGB over "
-        "black in [0, 1] (scikit-image, data range 1). A PSNR of inf means identical images; report.json "
+        "black in [0, 1] (`tspvol.quality`: PSNR 10 log10(1 / MSE), SSIM from scikit-image, data range 1). A PSNR "
+        "of inf means identical images; report.json "
         'writes it as the string "inf".',
         "- At tolerance 0 the TSP renderer is exact: it differs from the reference renderer only by float rounding.",
         "- The tree stores five statistics per (node, time span) and no voxels, which is why its size is a small "

@@ -29,6 +29,8 @@ from typing import Sequence
 
 import numpy as np
 
+from .errors import ParameterError
+
 __all__ = ["Box", "Annotation", "burn_in", "text_strip", "camera_axes", "font"]
 
 WHITE = (255, 255, 255)
@@ -195,6 +197,8 @@ class Annotation:
     def _place_colorbar(self, tf, value_range) -> None:
         if tf is None:
             return
+        if tf.range is None and value_range is None:
+            raise ParameterError("colorbar: the transfer function has no range; give value_range (the data's)")
         lo, hi = tf.range if tf.range is not None else value_range
         if not hi > lo:
             hi = lo + 1.0

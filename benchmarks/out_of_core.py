@@ -61,10 +61,11 @@ def has_prefetch() -> bool:
 
 
 def renderer(tree, prefetch: bool | None, **kw):
+    """A renderer of IMAGE x IMAGE frames with the default camera and transfer function."""
     tspvol = _tspvol()
     if has_prefetch():
         kw["prefetch"] = bool(prefetch)
-    return tspvol.Renderer(tree, IMAGE, IMAGE, **kw)
+    return tspvol.Renderer(tree, tspvol.RenderSettings(IMAGE, IMAGE), **kw)
 
 
 def du(path: str) -> int:
@@ -326,7 +327,6 @@ def main(argv: list[str] | None = None) -> dict:
     os.makedirs(os.path.dirname(os.path.abspath(args.output)), exist_ok=True)
     with open(args.output, "w") as f:
         f.write(text + "\n")
-    print(text)
     return result
 
 
@@ -339,7 +339,7 @@ if __name__ == "__main__":
             out = child_render(rest[0], bool(int(rest[1])), float(rest[2]), float(rest[3]))
         print(json.dumps(out))
     else:
-        main()
+        print(json.dumps(main(), indent=1))
 
 
 def _size(image) -> str:

@@ -694,6 +694,7 @@ def animate(
     fps: float = typer.Option(10.0, min=0.1, max=240.0, help="Frames per second of the movie."),
     colorbar: bool = typer.Option(True, "--colorbar/--no-colorbar", help="Burn in a colour bar."),
     label: bool = typer.Option(True, "--label/--no-label", help="Burn in the step (and physical time)."),
+    axes: bool = typer.Option(True, "--axes/--no-axes", help="Burn in an axes triad (x, y, z: red, green, blue)."),
     stats: Optional[Path] = typer.Option(None, help="Per-frame statistics CSV (default: OUT with .stats.csv)."),
     tolerances: ToleranceOptions = None,
     view: ViewOptions = None,
@@ -718,8 +719,8 @@ def animate(
     renderer = renderer_options.renderer(tree, settings.replace(camera=view.camera(tree)))
     movie = animation.animate(renderer, out, chosen, spatial_tol=tolerances.spatial_tol,
                               temporal_tol=tolerances.temporal_tol, orbit=orbit, fps=fps, colorbar=colorbar,
-                              label=label, times=times, stats=True if stats is None else stats, progress=show,
-                              reference=renderer_options.reference)
+                              label=label, axes=axes, times=times, stats=True if stats is None else stats,
+                              progress=show, reference=renderer_options.reference)
     rows = movie.rows
     reused = sum(r["images_reused"] for r in rows)
     made = sum(r["images_rendered"] for r in rows)

@@ -111,9 +111,11 @@ class Annotation:
     def __init__(self, width: int, height: int, *, transfer_function=None, value_range=None,
                  colorbar: bool = True, label: bool = True, axes: bool = True,
                  times: Sequence[float] | None = None, steps: int | None = None, name: str | None = None,
-                 units: str | None = None):
+                 units: str | None = None, time_units: str | None = None):
         self.width, self.height = int(width), int(height)
         self.times = times
+        # "days", or the unit word of "seconds since 2020-01-01" (the label gives offsets).
+        self.time_units = time_units.split(" since ")[0] if time_units else None
         self.steps = len(times) if times is not None else steps
         self.show_label = label
         self.size = max(9, round(min(self.width, self.height * 1.6) / 28))
@@ -144,14 +146,14 @@ class Annotation:
         return cls(width, height, transfer_function=renderer.transfer_function, value_range=tree.value_range,
                    colorbar=colorbar, label=label, axes=axes, times=times if times is not None else tree.times,
                    steps=tree.steps,
-                   name=name if name is not None else meta.get("name"),
-                   units=units if units is not None else meta.get("units"))
+                   name=name if name is not None else (meta.get("long_name") or meta.get("name")),
+                   units=units if units is not None else meta.get("units"), time_units=meta.get("time_units"))
 
     # -- layout -----------------------------------------------------------------------------
     def _label_text(self, t: int) -> str:
         text = f"step {t}"
         if self.times is not None:
-            text += f", t = {float(self.times[t]):.4g}"
+            text += f", t = {float(self.times[t]):.4g}" + (f" {self.time_units}" if self.time_units else "")
         return text
 
     def _label_size(self) -> tuple[int, int]:
@@ -190,6 +192,16 @@ class Annotation:
         options = [(self.title,)] if self.title else []
         if self.name and self.units:
             options.append((self.name, f"({self.units})"))
+        if self.title:  # the words wrapped to lines of a third of the frame
+            lines: list[str] = []
+            for word in self.title.split():
+                joined = f"{lines[-1]} {word}" if lines else word
+                if lines and _text_size(joined, self.face, self.stroke)[0] <= self.width / 3:
+                    lines[-1] = joined
+                else:
+                    lines.append(word)
+            if len(lines) <= 3:
+                options.append(tuple(lines))
         fits = [lines for lines in options
                 if max(_text_size(s, self.face, self.stroke)[0] for s in lines) <= self.width / 3]
         return fits + [()]

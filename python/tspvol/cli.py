@@ -493,6 +493,10 @@ def render(
     input: str = typer.Argument(..., metavar="INPUT", help=INPUT_HELP, show_default=False),
     out: Path = typer.Option(..., "-o", "--out", help="Output PNG file.", show_default=False),
     t: int = typer.Option(0, "--t", "-t", help="Time step to render."),
+    colorbar: bool = typer.Option(False, "--colorbar/--no-colorbar",
+                                  help="Burn in a colour bar titled with the variable's name and units."),
+    label: bool = typer.Option(False, "--label/--no-label", help="Burn in the step (and physical time)."),
+    axes: bool = typer.Option(False, "--axes/--no-axes", help="Burn in an axes triad (x, y, z: red, green, blue)."),
     tolerances: ToleranceOptions = None,
     view: ViewOptions = None,
     inputs: InputOptions = None,
@@ -507,7 +511,14 @@ def render(
     renderer = renderer_options.renderer(tree, settings.replace(camera=view.camera(tree)))
     ts, tt = tolerances.spatial_tol, tolerances.temporal_tol
     frame = renderer.render_reference(t) if renderer_options.reference else renderer.render(t, ts, tt)
-    frame.save(out)
+    if colorbar or label or axes:
+        import imageio.v3 as iio
+
+        from .annotate import burn_in
+
+        iio.imwrite(out, burn_in(frame, renderer, colorbar=colorbar, label=label, axes=axes), extension=".png")
+    else:
+        frame.save(out)
     typer.echo(frame_summary(frame, renderer_options.reference, ts, tt, out))
 
 
@@ -560,6 +571,8 @@ def info(
 
 
 def summary_table(summary: dict[str, Any], build_s: float, title: str):
+    """The tree's summary as a table; ``build_s`` is the build's time (a store's own build time
+    from its metadata is shown when it has one)."""
     from rich.table import Table
 
     table = Table(title=f"TSP tree of {title}", show_header=False)
@@ -567,22 +580,33 @@ def summary_table(summary: dict[str, Any], build_s: float, title: str):
     table.add_column("")
     T, nz, ny, nx = summary["shape"]
     lo, hi = summary["value_range"]
+    name = summary.get("long_name") or summary.get("name")
+    units = summary.get("units")
+    time_units = summary.get("time_units")
+    times = summary.get("times")
     rows = [
         ("shape", f"{T} steps x {nz} x {ny} x {nx} (T, nz, ny, nx)"),
+        ("source", summary.get("source")),
+        ("variable", None if not name else name + (f" ({units})" if units else "")),
+        ("spacing", ", ".join(f"{v:g}" for v in summary["spacing"]) + " (x, y, z)"),
+        ("origin", ", ".join(f"{v:g}" for v in summary["origin"]) + " (x, y, z)"),
+        ("times", None if times is None else f"{times[0]:g} to {times[1]:g}" + (f" ({time_units})" if time_units else "")),
+        ("value range", f"{lo:.6g} to {hi:.6g}" + (f" {units}" if units else "")),
+        ("missing voxels (NaN)", summary.get("missing_voxels")),
         ("brick", str(summary["brick"])),
         ("metric", summary["metric"]),
-        ("spacing", ", ".join(f"{v:g}" for v in summary["spacing"])),
-        ("value range", f"{lo:.6g} to {hi:.6g}"),
         ("nodes", str(summary["nodes"])),
         ("leaves", str(summary["leaves"])),
         ("spans per node", str(summary["spans_per_node"])),
         ("tree size", f"{summary['tree_bytes'] / 1e6:.3f} MB"),
         ("data size", f"{summary['data_bytes'] / 1e6:.3f} MB (float32)"),
         ("tree / data", f"{summary['tree_percent_of_data']:.3f}%"),
-        ("build time", f"{build_s:.2f} s"),
+        ("build time", f"{summary['build_seconds']:.2f} s (when the store was built)" if summary.get("build_seconds")
+         else f"{build_s:.2f} s"),
     ]
     for key, value in rows:
-        table.add_row(key, value)
+        if value is not None:
+            table.add_row(key, value)
     return table
 
 

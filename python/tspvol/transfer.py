@@ -45,6 +45,15 @@ def colormap_table(colormap: Any, entries: int = 256) -> np.ndarray:
     return np.ascontiguousarray(table, dtype=np.float32)
 
 
+def mean_chord(tree) -> float:
+    """The mean length of the chords of the grid's box, 4 V / S (Cauchy), in world units: how
+    far a ray through the volume travels on average, whatever its shape (2/3 of a side for a
+    cube; for a flat ocean basin, a few times its depth rather than its width)."""
+    lo, hi = tree.bounds
+    a, b, c = (max(h - l, s) for l, h, s in zip(lo, hi, tree.spacing))
+    return 4.0 * a * b * c / (2.0 * (a * b + b * c + c * a))
+
+
 def default_range(tree, positive: bool = False) -> tuple[float, float]:
     """The values the default opacity ramps over: DEFAULT_RAMP's quantiles of ``tree``'s
     values (of its values above 0 when ``positive``, for a log scale). The histogram is counted
@@ -82,10 +91,10 @@ def _points(opacity: Any) -> tuple[tuple[float, float], ...]:
 
 #: The default transfer function (``opacity=None``): an opacity ramp from the DEFAULT_RAMP[0]
 #: quantile of the data's values (alpha 0) to the DEFAULT_RAMP[1] quantile (alpha
-#: DEFAULT_RAMP_OPACITY voxel lengths across the grid's diagonal, per voxel length), constant
+#: DEFAULT_RAMP_OPACITY over the box's mean chord in voxel lengths, per voxel length), constant
 #: above, with the colour map over the same values.
 DEFAULT_RAMP = (0.25, 0.995)
-DEFAULT_RAMP_OPACITY = 32.0
+DEFAULT_RAMP_OPACITY = 12.0
 
 
 @dataclass(frozen=True)
@@ -97,10 +106,10 @@ class TransferFunction:
 
     Left out, the opacity and the range are chosen from the data's histogram so that a first
     frame shows structure: opacity 0 at the 25th percentile of the (finite) values rising
-    linearly to the 99.5th percentile and constant above, the top alpha being 32 over the
-    number of voxel lengths along the grid's diagonal (a ray through values at or above the
-    99.5th percentile is 1 - e^-32 opaque across the grid), and the colour map over that
-    interval. With opacity points given and no range, the colour map spans the data's range.
+    linearly to the 99.5th percentile and constant above, the top alpha being 12 over the
+    box's mean chord length in voxel lengths (a ray of average length through values at or
+    above the 99.5th percentile is 1 - e^-12 opaque), and the colour map over that interval.
+    With opacity points given and no range, the colour map spans the data's range.
     """
 
     colormap: Any = "viridis"
@@ -144,8 +153,7 @@ class TransferFunction:
         if self.opacity is not None:
             return self
         lo, hi = self.range if self.range is not None else default_range(tree, positive=self.scale == "log")
-        voxels_across = tree.diagonal / min(tree.spacing)
-        alpha = min(1.0, DEFAULT_RAMP_OPACITY / max(voxels_across, 1.0))
+        alpha = min(1.0, DEFAULT_RAMP_OPACITY / max(mean_chord(tree) / min(tree.spacing), 1.0))
         return dataclasses.replace(self, opacity=((lo, 0.0), (hi, alpha)), range=(lo, hi))
 
     @property

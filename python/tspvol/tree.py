@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import functools
 import json
+import math
 import numbers
 import os
 import time
@@ -194,14 +195,30 @@ class Tree:
         )
 
     def summary(self) -> dict[str, Any]:
-        """Facts about the tree, as shown by ``tspvol info``."""
+        """Facts about the tree, as shown by ``tspvol info``: its shape, grid, values and what the
+        input said about them (name, units, times; None where it did not), and its size."""
         nodes = self.nodes()
+        meta = self._metadata
+        root = self.stats()
+        whole = (root["node"] == 0) & (root["a"] == 0) & (root["b"] == self.steps - 1)
+        root_error = float(root["spatial_error"][whole][0])
+        root_mean = float(root["mean"][whole][0])
         return {
             "shape": self.shape,
             "brick": self.brick,
             "metric": self.metric,
             "spacing": self.spacing,
+            "origin": self.origin,
             "value_range": self.value_range,
+            "name": meta.get("name"),
+            "long_name": meta.get("long_name"),
+            "units": meta.get("units"),
+            "times": None if self.times is None else (float(self.times[0]), float(self.times[-1])),
+            "time_units": meta.get("time_units"),
+            "source": meta.get("source"),
+            # DESIGN.md: the root's spatial error is +inf exactly when some voxel is missing.
+            "missing_voxels": "all" if math.isnan(root_mean) else ("some" if math.isinf(root_error) else "none"),
+            "build_seconds": meta.get("build_seconds"),
             "nodes": int(len(nodes["node"])),
             "leaves": int(nodes["leaf"].sum()),
             "spans_per_node": 2 * self.steps - 1,
@@ -335,14 +352,14 @@ def build(
                 writer.write_step(t, _float32(reader.read_step(t)))
                 if update is not None:
                     update(t + 1, shape[0])
-        attributes = {} if target is None else _attributes(reader, data)
+        attributes = _attributes(reader, data)
         with _progress_bar(progress, "building TSP tree" if target is None else "computing statistics", "brick") as update:
             core, meta = writer.finish(json.dumps(attributes), update)
     except BaseException:
         # Ctrl-C, a bad step, a full disk: nothing half-written stays behind.
         writer.abort()
         raise
-    return Tree(core, path=target, metadata=None if target is None else json.loads(meta))
+    return Tree(core, path=target, metadata=json.loads(meta) if target is not None else attributes)
 
 
 def _attributes(reader, data) -> dict:

@@ -82,5 +82,23 @@ bench-data: venv ## Solve PyClaw's 3-D Euler shock-bubble once into benchmarks/d
 	$(BIN)/python benchmarks/simdata.py
 .PHONY: bench-peers bench-data
 
+# One wheel for every supported Python (abi3) and any Linux with glibc 2.17+ (manylinux2014),
+# linked by zig (from PyPI) against that old glibc; its own target dir, as its linker differs.
+wheel: venv ## Build the manylinux abi3 wheel into dist/ (installs without a Rust toolchain)
+	$(BIN)/python -m pip install "ziglang>=0.11"
+	rm -f dist/tspvol-*.whl
+	CARGO_TARGET_DIR=target/wheel $(BIN)/maturin build --release --zig --compatibility manylinux2014 --out dist
+
+# A fresh virtualenv with nothing on PATH but the system's (no cargo, no rustc), the wheel
+# installed from dist/ with its dependencies, and one frame rendered by its tspvol command.
+WHEEL_ENV := target/wheel-check
+wheel-check: wheel ## Install the wheel into a fresh virtualenv without Rust and render a frame with it
+	rm -rf $(WHEEL_ENV) && $(PYTHON) -m venv $(WHEEL_ENV)
+	env -i HOME="$(HOME)" PATH=/usr/bin:/bin PIP_QUIET=1 PIP_DISABLE_PIP_VERSION_CHECK=1 $(WHEEL_ENV)/bin/python -m pip install dist/tspvol-*.whl
+	@env -i PATH=/usr/bin:/bin sh -c '! command -v cargo >/dev/null && ! command -v rustc >/dev/null' || { echo "error: Rust is on the check's PATH"; exit 1; }
+	cd $(WHEEL_ENV) && env -i HOME="$(HOME)" PATH=/usr/bin:/bin bin/tspvol render shock_wave:64x16x16x4 -o frame.png --mode mip
+	@test -s $(WHEEL_ENV)/frame.png && echo "the wheel installs and renders without Rust: $(WHEEL_ENV)/frame.png"
+.PHONY: wheel wheel-check
+
 clean: ## Remove build products and the virtualenv
-	rm -rf target $(VENV) out python/tspvol/*.so
+	rm -rf target $(VENV) out dist python/tspvol/*.so

@@ -251,3 +251,114 @@ def test_identical_images_have_infinite_psnr():
     psnr, ssim = demo.image_quality(frame, demo.black_rgb(frame))
     assert psnr == float("inf") and ssim == pytest.approx(1.0)
     assert demo._json_psnr(psnr) == "inf"
+
+
+# ----------------------------------------------------------------------------- one tool
+def _one_error_line(result, *words):
+    assert result.exit_code == 2, result.output
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), result.stderr
+    for word in words:
+        assert word in lines[0], lines[0]
+    return lines[0]
+
+
+@pytest.fixture(scope="module")
+def tiny_store(tmp_path_factory):
+    path = tmp_path_factory.mktemp("store") / "tiny.tsp"
+    assert invoke("build", TINY, "-o", path, "--brick", "8", "--no-progress").exit_code == 0
+    return path
+
+
+@pytest.mark.parametrize("option", [["--brick", "16"], ["--metric", "cov"], ["--spacing", "1,2,3"], ["--var", "rho"],
+                                    ["--shape", "4,4,4"], ["--dtype", "float32"], ["--origin", "0,0,0"]])
+@pytest.mark.parametrize("command", ["render", "info", "animate"])
+def test_build_options_are_refused_for_a_store(tiny_store, tmp_path, command, option):
+    out = {"render": ["-o", tmp_path / "x.png"], "animate": ["-o", tmp_path / "x.mp4"], "info": []}[command]
+    result = invoke(command, tiny_store, *out, *option)
+    _one_error_line(result, "is a tspvol store", option[0], "only when building")
+    assert not list(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize("args,words", [
+    (["--step", "0"], ["--step", "must be"]),
+    (["--step", "1e-9"], ["--step", "voxel lengths"]),
+    (["--zoom", "0"], ["--zoom"]),
+    (["--fov", "200"], ["--fov"]),
+    (["--range", "3,1"], ["--range"]),
+    (["--opacity", "2:0.1,1:0.2"], ["--opacity"]),
+    (["--spacing", "0,1,1"], ["spacing"]),
+    (["--mode", "max"], ["--mode"]),
+])
+def test_messages_name_the_options(tmp_path, args, words):
+    _one_error_line(invoke("render", TINY, "-o", tmp_path / "x.png", *args), *words)
+
+
+def test_every_command_takes_the_input_options(tmp_path):
+    """--shape/--dtype for raw files work with render, info and serve's option parsing alike,
+    and --spacing places the grid (the frame of a stretched grid differs)."""
+    raw = tmp_path / "steps"
+    raw.mkdir()
+    data = tspvol.datasets.shock_wave(nx=32, ny=16, nz=8, steps=3)
+    for t in range(3):
+        data[t].tofile(raw / f"rho_{t}.raw")
+    common = ["--shape", "8,16,32", "--dtype", "float32", "--width", "40", "--height", "30"]
+    a, b = tmp_path / "a.png", tmp_path / "b.png"
+    assert invoke("render", raw, "-o", a, *common).exit_code == 0
+    assert invoke("render", raw, "-o", b, *common, "--spacing", "1,1,3").exit_code == 0
+    assert not np.array_equal(iio.imread(a), iio.imread(b))
+    result = invoke("info", raw, "--shape", "8,16,32", "--dtype", "float32", "--spacing", "1,1,3")
+    assert result.exit_code == 0 and "1, 1, 3 (x, y, z)" in result.stdout
+
+
+def test_a_raw_shape_that_disagrees_is_warned_about_in_one_line(tmp_path):
+    path = tmp_path / "series.raw"
+    np.save(path, np.ones((2, 4, 4, 4), np.float32))  # a .npy file read as raw
+    (tmp_path / "series.raw.npy").rename(path)
+    result = invoke("info", path, "--shape", "4,4,4", "--dtype", "float32")
+    warning = [line for line in result.stderr.splitlines() if line.startswith("warning: ")]
+    assert len(warning) == 1 and ".npy" in warning[0], result.stderr
+
+
+def test_a_missing_optional_package_is_one_line_naming_the_extra(tmp_path, monkeypatch):
+    import builtins
+
+    real_import = builtins.__import__
+
+    def no_vtk(name, *args, **kwargs):
+        if name == "vtk" or name.startswith("vtkmodules"):
+            raise ImportError(f"No module named {name!r}")
+        return real_import(name, *args, **kwargs)
+
+    (tmp_path / "a.vti").write_text("<VTKFile/>")
+    monkeypatch.setattr(builtins, "__import__", no_vtk)
+    import importlib
+
+    real_module = importlib.import_module
+
+    def no_vtk_module(name, *args, **kwargs):
+        if name == "vtk" or name.startswith("vtkmodules"):
+            raise ImportError(f"No module named {name!r}")
+        return real_module(name, *args, **kwargs)
+
+    monkeypatch.setattr(importlib, "import_module", no_vtk_module)
+    _one_error_line(invoke("render", tmp_path / "a.vti", "-o", tmp_path / "x.png"), "pip install 'tspvol[io]'")
+
+
+def test_a_bug_is_not_a_user_error(monkeypatch, tmp_path):
+    """Only tspvol's errors are the user's: anything else shows as a bug with its traceback."""
+    import tspvol.cli as cli
+
+    def broken(*args, **kwargs):
+        raise ZeroDivisionError("a bug")
+
+    monkeypatch.setattr(cli, "_tree_of", broken)
+    result = invoke("render", TINY, "-o", tmp_path / "x.png")
+    assert result.exit_code == 1
+    assert "Traceback" in result.stderr and "this is a bug in tspvol" in result.stderr
+
+
+def test_info_reports_a_store_build_time(tiny_store):
+    result = invoke("info", tiny_store, "--tol", "0:0")
+    seconds = float(re.search(r"build time\W+([0-9.]+) s \(when the store was built\)", result.stdout).group(1))
+    assert seconds > 0

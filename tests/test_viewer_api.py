@@ -1,6 +1,9 @@
 """The viewer's HTTP API, against a real server on a loopback port: frames equal the Python
-API's at the same view, malformed requests get a 4xx that names the parameter and the server
-keeps serving, sessions keep their own views, and the command stops cleanly on Ctrl-C."""
+API's at the same view (MIP, steps in voxel lengths, the data-derived transfer function), slices
+equal numpy's planes through the colour map, malformed requests get a 4xx that names the
+parameter and the server keeps serving, sessions keep their own views and are admitted,
+queued and refused as documented, the Host header is checked, and the command stops cleanly on
+Ctrl-C."""
 
 from __future__ import annotations
 
@@ -52,12 +55,11 @@ def frame(client, query: str):
 def expected(tree, query: str) -> np.ndarray:
     """The 8-bit frame the Python API renders for the view ``query`` describes."""
     params = dict(p.split("=", 1) for p in query.split("&"))
-    view_params = {k: v for k, v in params.items() if k in ("t", "ts", "tt", "az", "el", "zoom", "fov", "cmap", "op",
-                                                            "range", "scale", "w", "h", "step", "shading", "bg")}
-    from tspvol.server.view import Limits, parse_view
+    from tspvol.server.view import VIEW_KEYS, Limits, parse_view
 
-    v: View = parse_view(view_params, Limits(steps=tree.steps))
-    r = tspvol.Renderer(tree, v.width, v.height, v.camera(tree), v.transfer_function(), step=v.step, shading=v.shading)
+    v: View = parse_view({k: v for k, v in params.items() if k in VIEW_KEYS}, Limits(steps=tree.steps))
+    r = tspvol.Renderer(tree, v.width, v.height, v.camera(tree), v.transfer_function(), step=v.step, shading=v.shading,
+                        mode=v.mode)
     return r.render(v.t, v.spatial_tol, v.temporal_tol).to_uint8(v.background)
 
 
@@ -72,7 +74,19 @@ def test_info_describes_the_data(server, tree, data):
     assert hist["source"] == "data, every step" and sum(hist["counts"]) == data.size
     assert np.array_equal(hist["counts"], np.histogram(data, bins=np.array(hist["edges"]))[0])
     assert "viridis" in info["colormaps"] and "gray" in info["all_colormaps"]
-    assert info["defaults"]["tt"] == "0.01" and info["defaults"]["w"] == "384"
+    # exact frames by default, two samples per voxel length
+    assert info["defaults"]["tt"] == "0" and info["defaults"]["ts"] == "0" and info["defaults"]["step"] == "0.5"
+    assert info["defaults"]["mode"] == "composite" and info["modes"] == ["composite", "mip"]
+    # the page's default transfer function is the one chosen from the data
+    tf = tspvol.TransferFunction().resolve(tree)
+    op = [float(x) for p in info["defaults"]["op"].split(",") for x in p.split(":")]
+    assert op == pytest.approx([x for p in tf.opacity for x in p], rel=1e-5)
+    assert [float(x) for x in info["defaults"]["range"].split(",")] == pytest.approx(list(tf.range), rel=1e-5)
+    assert info["auto"]["linear"] == {"op": info["defaults"]["op"], "range": info["defaults"]["range"]}
+    log = tspvol.TransferFunction(scale="log").resolve(tree)
+    assert [float(x) for x in info["auto"]["log"]["range"].split(",")] == pytest.approx(list(log.range), rel=1e-5)
+    assert info["bounds"] == [list(b) for b in tree.bounds] and info["diagonal"] == pytest.approx(tree.diagonal)
+    assert info["limits"]["min_step"] == 0.05 and info["limits"]["max_samples"] > 0
 
 
 def test_page_and_its_files_are_served_locally(server):
@@ -154,8 +168,9 @@ BAD_REQUESTS = [
     ("el=95", "el: the elevation (degrees) must be <= 90"),
     ("zoom=0", "zoom: the zoom factor must be >= 0.01"),
     ("fov=180", "fov: the field of view (degrees) must be <= 179"),
-    ("step=0", "step: the sample step (world units) must be >="),
-    ("step=1e-9", "step: the sample step (world units) must be >="),
+    ("step=0", "step: the sample step (voxel lengths) must be >= 0.05"),
+    ("step=1e-9", "step: the sample step (voxel lengths) must be >= 0.05"),
+    ("mode=volume", "mode: choose composite or mip, got 'volume'"),
     ("bg=1,1", "bg: expected r,g,b"),
     ("q=0", "q: the JPEG quality must be 1 to 100"),
     ("ahead=99", "ahead: the number of steps to render ahead must be 0 to 8"),
@@ -244,15 +259,44 @@ def test_two_clients_views_do_not_leak(server, tree):
     assert np.abs(a.astype(int) - b).mean() > 5  # really different views
 
 
-def test_sessions_are_bounded_least_recently_used_first(tree):
-    with running(create_app(tree, max_sessions=2, memory_budget="32MB")) as url, httpx.Client(base_url=url) as c:
-        for sid in ("one", "two", "three"):
-            assert c.get(f"/api/frame?sid={sid}&{SIZE}").status_code == 200
+def test_idle_sessions_make_way_idle_longest_first(tree):
+    with running(create_app(tree, max_sessions=2, memory_budget="32MB", idle_timeout=0.2)) as url, \
+            httpx.Client(base_url=url) as c:
+        for sid in ("one", "two"):
+            assert c.get(f"/api/frame?sid={sid}&{SIZE}&ahead=0").status_code == 200
+        time.sleep(0.05)
+        assert c.get(f"/api/frame?sid=two&t=1&{SIZE}&ahead=0").status_code == 200  # "one" is idle longest
+        time.sleep(0.3)  # both idle now
+        _, meta = frame(c, f"sid=three&{SIZE}&ahead=0")
+        assert meta["new_session"]
         status = c.get("/api/status").json()
         assert status["sessions"] == 2 and status["evicted"] == 1 and status["max_sessions"] == 2
+        assert sorted(s["sid"] for s in status["session_list"]) == ["three", "two"]
+        assert status["evicted_idle_min_s"] >= 0.2
         # the dropped page keeps working: its next frame makes it a new session
-        assert c.get(f"/api/frame?sid=one&t=1&{SIZE}").status_code == 200
-        assert c.get("/api/status").json()["evicted"] == 2
+        _, meta = frame(c, f"sid=one&t=1&{SIZE}&ahead=0")
+        assert meta["new_session"] and c.get("/api/status").json()["evicted"] == 2
+
+
+def test_a_page_beyond_the_sessions_waits_then_gets_503(tree):
+    """Active sessions are kept: a new page queues for queue_timeout and is told when to retry;
+    the pages already served keep their sessions (and caches)."""
+    with running(create_app(tree, max_sessions=1, idle_timeout=60, queue_timeout=0.2)) as url, \
+            httpx.Client(base_url=url) as c:
+        _, first = frame(c, f"sid=active&tt=1&{SIZE}&ahead=0")
+        r = c.get(f"/api/frame?sid=newcomer&{SIZE}")
+        assert r.status_code == 503
+        assert 1 <= int(r.headers["retry-after"]) <= 60
+        assert "every session is in use (1 pages are active)" in r.json()["error"]
+        assert c.get(f"/api/error?sid=newcomer&tt=1&{SIZE}").status_code == 503
+        _, again = frame(c, f"sid=active&t=1&tt=1&{SIZE}&ahead=0")
+        assert not again["new_session"] and again["images_reused"] > 0
+        status = c.get("/api/status").json()
+        assert status["evicted"] == 0 and status["refused_busy"] == 2 and status["waiting"] == 0
+        # a page that closes frees its session at once
+        assert c.post("/api/close?sid=active").json() == {"closed": True}
+        _, meta = frame(c, f"sid=newcomer&{SIZE}&ahead=0")
+        assert meta["new_session"] and c.get("/api/status").json()["evicted"] == 0
 
 
 # ----------------------------------------------------------------------------- the command

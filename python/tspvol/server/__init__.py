@@ -9,8 +9,10 @@
     with running(create_app(tree)) as url:      # in a background thread (notebooks, tests)
         print(url)
 
-Frames are rendered by the Rust core in a thread pool (the core releases the GIL); each page
-gets its own renderer and cache (see :mod:`tspvol.server.session`).
+Frames are rendered by the Rust core on a few worker threads shared fairly between pages (the
+core releases the GIL; see :mod:`tspvol.server.schedule`); each page gets its own renderer and
+cache (see :mod:`tspvol.server.session`). The server answers only requests whose ``Host``
+names the address it listens on (:mod:`tspvol.server.hosts`).
 """
 
 from __future__ import annotations
@@ -30,6 +32,20 @@ __all__ = ["create_app", "run", "running", "bind", "Viewer", "DEFAULT_SESSION_BU
 GRACEFUL_SHUTDOWN_S = 2
 
 
+class _Listening(socket.socket):
+    """A listening socket that remembers the host it was asked for (the Host header check
+    accepts that name)."""
+
+    requested_host: str | None = None
+
+
+def _allow(app, sock: socket.socket) -> None:
+    """Tells ``app``'s Host check the address ``sock`` listens on."""
+    hosts = getattr(getattr(app, "state", None), "hosts", None)
+    if hosts is not None:
+        hosts.allow(getattr(sock, "requested_host", None), str(sock.getsockname()[0]))
+
+
 def bind(host: str = "127.0.0.1", port: int = 8000) -> socket.socket:
     """A listening TCP socket on ``host:port`` (port 0: any free port), or a ParameterError
     that says why not (in use, not an address of this machine)."""
@@ -43,7 +59,8 @@ def bind(host: str = "127.0.0.1", port: int = 8000) -> socket.socket:
     # The protocol must be given: asyncio turns Nagle's algorithm off (TCP_NODELAY) only on
     # sockets whose proto is IPPROTO_TCP, and with it on, each response waits ~40 ms for the
     # client's delayed ACK.
-    sock = socket.socket(family, kind, proto or socket.IPPROTO_TCP)
+    sock = _Listening(family, kind, proto or socket.IPPROTO_TCP)
+    sock.requested_host = host
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
     try:
         sock.bind(address)
@@ -76,6 +93,7 @@ def run(app, host: str = "127.0.0.1", port: int = 8000, *, sock: socket.socket |
     import signal
 
     sock = sock if sock is not None else bind(host, port)
+    _allow(app, sock)
     server = _server(app, sock, log_level)
     previous = signal.getsignal(signal.SIGTERM)
 
@@ -98,6 +116,7 @@ def run(app, host: str = "127.0.0.1", port: int = 8000, *, sock: socket.socket |
 def running(app, host: str = "127.0.0.1", port: int = 0, timeout: float = 30.0) -> Iterator[str]:
     """Serves ``app`` in a background thread for the ``with`` block; yields its URL."""
     sock = bind(host, port)
+    _allow(app, sock)
     server = _server(app, sock)
     thread = threading.Thread(target=server.run, kwargs={"sockets": [sock]}, name="tspvol-server", daemon=True)
     thread.start()

@@ -1,17 +1,23 @@
-"""Viewer sessions: one renderer per page (browser tab), with its own cache and render-ahead.
+"""Viewer sessions: one renderer per page (browser tab), with its own cache and render-ahead,
+and the pool that admits pages into a bounded number of sessions.
 
-A session has three renderers, each behind its own lock so that none waits for another:
+A session has three renderers (*slots*), made on first use:
 
 - the main one, whose cache holds the partial images that playback and scrubbing reuse;
 - a preview one, for the reduced-resolution frames sent while the user drags, so that a drag
   leaves the main renderer alone until the camera (or transfer function) stops changing;
-- an exact one (made when first asked), rendering the tolerance-0 frame that a frame's error
-  is measured against.
+- an exact one, rendering the tolerance-0 frame that a frame's error is measured against.
 
-After a frame is served, a background job renders the next steps at the same settings into a
-small table of ready frames. It yields to the foreground between frames (a foreground request
-waits at most for the one frame in progress) and never changes the renderer's settings, so the
+Renders run as jobs of the :class:`~tspvol.server.schedule.Scheduler` (one job per slot at a
+time, so no lock is ever waited for). After a frame is served, render-ahead renders the next
+steps at the same settings, one frame per job, into a small table of ready frames; each of its
+jobs yields to every foreground frame, and it never changes the renderer's settings, so the
 page's latest view always wins.
+
+The pool keeps at most ``max_sessions``. A page whose session is not held waits for a slot: it
+gets one when a session has been idle (no request in flight, none for ``idle_timeout``
+seconds; the one idle longest goes first) or is closed by its page; pages wait first come, first
+served. A session with a request in flight, or one active lately, is never evicted.
 """
 
 from __future__ import annotations
@@ -19,8 +25,7 @@ from __future__ import annotations
 import math
 import threading
 import time
-from collections import OrderedDict
-from concurrent.futures import Executor
+from collections import OrderedDict, deque
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -29,19 +34,21 @@ import numpy as np
 from .. import _units
 from ..render import Frame, Renderer
 from ..tree import Tree
-from .view import MAX_AHEAD, FrameRequest, View
+from .schedule import AHEAD, ERROR, FOREGROUND, Job, Scheduler
+from .view import FrameRequest, View
 
-__all__ = ["Session", "SessionPool", "ServedFrame", "encode"]
+__all__ = ["Session", "SessionPool", "ServedFrame", "encode", "psnr"]
 
 #: Fractions of a session's budget given to its preview and exact renderers (the main one has
-#: the whole budget: only its images are reused from frame to frame).
+#: the whole budget: only its images are reused from frame to frame), and to its ready frames.
 PREVIEW_BUDGET_FRACTION = 0.125
 EXACT_BUDGET_FRACTION = 0.25
+READY_BUDGET_FRACTION = 0.125
 MIN_BUDGET = 16 << 20
 #: Served frames kept (as 8-bit RGB) per session, to measure their error on request.
-RECENT_FRAMES = 4
-#: Frames rendered ahead and not yet asked for, kept per session (encoded, and as 8-bit RGB).
-READY_FRAMES = MAX_AHEAD + 1
+RECENT_FRAMES = 2
+#: Seconds without a request after which a session may make way for a new page.
+DEFAULT_IDLE_TIMEOUT = 10.0
 
 _STAT_KEYS = ("ms", "traverse_ms", "render_ms", "composite_ms", "items_mean", "items_data", "items_skipped",
               "images_reused", "images_rendered", "bricks_loaded", "bytes_read", "samples")
@@ -55,15 +62,28 @@ def encode(rgb: np.ndarray, fmt: str, quality: int) -> bytes:
     return iio.imwrite("<bytes>", rgb, extension=".jpeg", quality=quality)
 
 
+def psnr(approx: np.ndarray, exact: np.ndarray) -> dict[str, float | None]:
+    """RMSE, largest difference and PSNR (dB, None when equal) of two 8-bit images, on [0, 1]."""
+    diff = (approx.astype(np.float64) - exact.astype(np.float64)) / 255.0
+    rmse = float(np.sqrt(np.mean(diff * diff)))
+    return {"rmse": rmse, "max_abs": float(np.abs(diff).max()),
+            "psnr_db": None if rmse == 0 else 20.0 * math.log10(1.0 / rmse)}
+
+
 @dataclass
 class ServedFrame:
     body: bytes
     meta: dict[str, Any]
     rgb: np.ndarray = field(repr=False)
 
+    @property
+    def nbytes(self) -> int:
+        return len(self.body) + self.rgb.nbytes
+
 
 class _Slot:
-    """A renderer made on first use, the view its settings hold, and the lock around both."""
+    """A renderer made on first use and the view its settings hold. The scheduler runs one job
+    per slot at a time; the lock only guards against a caller outside it."""
 
     def __init__(self, tree: Tree, budget: int, threads: int | None):
         self.tree, self.budget, self.threads = tree, budget, threads
@@ -93,65 +113,68 @@ class _Slot:
 class Session:
     """The renderers, ready frames and recent frames of one page."""
 
-    def __init__(self, sid: str, tree: Tree, view: View, budget: int, threads: int | None,
-                 background_pool: Executor, times=None):
+    def __init__(self, sid: str, tree: Tree, budget: int, threads: int | None, scheduler: Scheduler, times=None):
         self.sid = sid
         self.tree = tree
         self.budget = budget
         self.times = times
-        self._pool = background_pool
-        self._main = _Slot(tree, budget, threads)
-        self._preview = _Slot(tree, max(MIN_BUDGET, int(budget * PREVIEW_BUDGET_FRACTION)), threads)
-        self._exact = _Slot(tree, max(MIN_BUDGET, int(budget * EXACT_BUDGET_FRACTION)), threads)
-        with self._main.lock:
-            self._main.settle(view)  # checks the view's settings now, in the request that made it
+        self._scheduler = scheduler
+        self._slots = {
+            "main": _Slot(tree, budget, threads),
+            "preview": _Slot(tree, max(MIN_BUDGET, int(budget * PREVIEW_BUDGET_FRACTION)), threads),
+            "exact": _Slot(tree, max(MIN_BUDGET, int(budget * EXACT_BUDGET_FRACTION)), threads),
+        }
+        self._ready_budget = max(MIN_BUDGET, int(budget * READY_BUDGET_FRACTION))
         self._state = threading.Lock()  # everything below
-        self._foreground = 0  # foreground requests waiting or rendering
         self._ready: OrderedDict[tuple, ServedFrame] = OrderedDict()
         self._recent: OrderedDict[tuple, np.ndarray] = OrderedDict()
-        self._plan: tuple[FrameRequest, list[int]] | None = None
-        self._job = None
+        self._errors: OrderedDict[tuple, dict[str, Any]] = OrderedDict()
+        self._plan: tuple[FrameRequest, deque[int]] | None = None
+        self._ahead_job: Job | None = None
+        # activity, for the pool: requests in flight and the end of the last one
+        self.inflight = 0
+        self.last_active = time.monotonic()
+        self.frames = 0  # frames served
+        self.ahead_rendered = 0
         self.closed = False
 
     @property
-    def renderer(self) -> Renderer:
-        return self._main.renderer
+    def renderer(self) -> Renderer | None:
+        return self._slots["main"].renderer
 
     # -- foreground ------------------------------------------------------------------------
-    def serve(self, request: FrameRequest) -> ServedFrame:
-        """The frame ``request`` asks for: from the ready table if render-ahead made it, else
-        rendered now (a preview by the preview renderer)."""
-        arrived = time.perf_counter()
+    def slot_for(self, request: FrameRequest) -> str:
+        return "preview" if request.preview else "main"
+
+    def ready(self, request: FrameRequest) -> ServedFrame | None:
+        """The frame render-ahead made for ``request``, if any (taken from the table)."""
         if request.preview:
-            with self._preview.lock:
-                served = self._render(self._preview, request, ahead=False)
-        else:
-            served = self._serve_main(request)
-        served.meta["wait_ms"] = (time.perf_counter() - arrived) * 1000.0
+            return None
         with self._state:
-            self._remember(request, served.rgb)
+            hit = self._ready.pop(request.key(), None)
+        if hit is None:
+            return None
+        return ServedFrame(hit.body, dict(hit.meta), hit.rgb)
+
+    def render(self, request: FrameRequest) -> ServedFrame:
+        """Renders the frame ``request`` asks for (a job of its slot)."""
+        slot = self._slots[self.slot_for(request)]
+        with slot.lock:
+            served = self._render(slot, request, ahead=False)
+        if served.meta["dropped"] and not request.preview:
+            with self._state:
+                self._ready.clear()  # made under the old settings
         return served
 
-    def _serve_main(self, request: FrameRequest) -> ServedFrame:
+    def served(self, request: FrameRequest, frame: ServedFrame) -> None:
+        """Notes that ``frame`` was sent for ``request``: kept to measure its error."""
         key = request.key()
         with self._state:
-            self._foreground += 1
-            hit = self._ready.pop(key, None)
-        try:
-            if hit is None:
-                with self._main.lock:
-                    with self._state:  # made while this request waited for the lock
-                        hit = self._ready.pop(key, None)
-                    if hit is None:
-                        served = self._render(self._main, request, ahead=False)
-                        if served.meta["dropped"]:
-                            with self._state:
-                                self._ready.clear()  # made under the old settings
-                        return served
-            return ServedFrame(hit.body, dict(hit.meta), hit.rgb)
-        finally:
-            with self._state:
-                self._foreground -= 1
+            self.frames += 1
+            self._recent[key] = frame.rgb
+            self._recent.move_to_end(key)
+            while len(self._recent) > RECENT_FRAMES:
+                self._recent.popitem(last=False)
 
     def _render(self, slot: _Slot, request: FrameRequest, ahead: bool) -> ServedFrame:
         """Renders with ``slot``'s renderer (the caller holds its lock)."""
@@ -174,87 +197,91 @@ class Session:
             t=view.t, time=None if self.times is None else float(self.times[view.t]),
             width=view.width, height=view.height, spatial_tol=view.spatial_tol, temporal_tol=view.temporal_tol,
             exact=view.spatial_tol == 0 and view.temporal_tol == 0, preview=request.preview, ahead=ahead,
-            cache_bytes=int(s.get("cache_bytes", 0)), cache_budget=budget,
+            mode=view.mode, cache_bytes=int(s.get("cache_bytes", 0)), cache_budget=budget,
         )
         return meta
 
-    def _remember(self, request: FrameRequest, rgb: np.ndarray) -> None:
-        key = request.key()
-        self._recent[key] = rgb
-        self._recent.move_to_end(key)
-        while len(self._recent) > RECENT_FRAMES:
-            self._recent.popitem(last=False)
-
     # -- render-ahead ----------------------------------------------------------------------
-    def render_ahead(self, request: FrameRequest) -> None:
-        """Queues the ``request.ahead`` steps after ``request``'s (looping past the last step)
-        at the same settings. The previous plan is replaced; one job runs per session."""
+    def render_ahead(self, request: FrameRequest, count: int) -> None:
+        """Plans the ``count`` steps after ``request``'s (looping past the last step) at the same
+        settings, replacing the previous plan; one job is queued at a time."""
         steps = self.tree.steps
-        plan = [(request.view.t + k) % steps for k in range(1, min(request.ahead, steps - 1) + 1)]
+        plan = deque((request.view.t + k) % steps for k in range(1, min(count, steps - 1) + 1))
+        base = replace(request, ahead=0, preview=False)
         with self._state:
             if self.closed:
                 return
-            self._plan = (request, plan) if plan else None
-            if self._plan is not None and self._job is None:
-                try:
-                    self._job = self._pool.submit(self._ahead_job)
-                except RuntimeError:  # the pool is shut down: the server is stopping
-                    self._plan = None
+            self._plan = (base, plan) if plan else None
+            if self._plan is None or (self._ahead_job is not None and not self._ahead_job.future.done()):
+                return
+            self._ahead_job = self._scheduler.submit(self, "main", AHEAD, self._ahead_step)
+
+    def cancel_ahead(self) -> None:
+        """Drops the plan (its page went away): no further frame is rendered for it."""
+        with self._state:
+            self._plan = None
+            job, self._ahead_job = self._ahead_job, None
+        if job is not None:
+            job.cancel()
 
     def _next_planned(self) -> FrameRequest | None:
-        """The next request of the plan, or None (and the job ends) when the plan is done or a
-        foreground request is waiting: that request queues a new plan when it is served."""
         with self._state:
-            while not self.closed and self._foreground == 0 and self._plan is not None and self._plan[1]:
+            while not self.closed and self._plan is not None and self._plan[1]:
                 base, steps = self._plan
-                req = replace(base, view=replace(base.view, t=steps.pop(0)), ahead=0, preview=False)
+                req = replace(base, view=replace(base.view, t=steps.popleft()))
                 if req.key() not in self._ready:
                     return req
-            self._job = None
             return None
 
-    def _ahead_job(self) -> None:
-        while True:
-            req = self._next_planned()
-            if req is None:
-                return
-            with self._main.lock:
-                with self._state:
-                    stale = (self._foreground > 0 or self.closed
-                             or self._main.view.settings_key() != req.view.settings_key())
-                    if stale:
-                        self._job = None
-                if stale:
-                    return
-                served = self._render(self._main, req, ahead=True)
+    def _ahead_step(self) -> None:
+        """One frame of the plan (a job of the main slot), then the next job if more remain."""
+        req = self._next_planned()
+        slot = self._slots["main"]
+        if req is not None:
+            with slot.lock:
+                # A foreground frame changed the settings since: the plan is for a view gone.
+                if slot.view is not None and slot.view.settings_key() == req.view.settings_key():
+                    served = self._render(slot, req, ahead=True)
+                else:
+                    served = None
             with self._state:
-                self._ready[req.key()] = served
-                while len(self._ready) > READY_FRAMES:
-                    self._ready.popitem(last=False)
+                if served is None:
+                    self._plan = None
+                else:
+                    self.ahead_rendered += 1
+                    self._ready[req.key()] = served
+                    while len(self._ready) > 1 and sum(f.nbytes for f in self._ready.values()) > self._ready_budget:
+                        self._ready.popitem(last=False)
+        with self._state:
+            more = not self.closed and self._plan is not None and bool(self._plan[1])
+            self._ahead_job = self._scheduler.submit(self, "main", AHEAD, self._ahead_step) if more else None
 
     # -- error against the exact frame -----------------------------------------------------
     def error(self, request: FrameRequest) -> dict[str, Any]:
         """The error of the frame ``request`` names against the exact frame (tolerances 0) at
-        the same settings, on 8-bit RGB as shown. Rendered by the session's exact renderer,
-        so it never waits for, nor holds up, playback."""
+        the same settings, on 8-bit RGB as shown (a job of the exact slot, so it never waits
+        for, nor holds up, playback)."""
         view = request.view
+        key = request.key()
         with self._state:
-            approx = self._recent.get(request.key())
-        with self._exact.lock:
-            self._exact.settle(view)
-            renderer = self._exact.renderer
+            known = self._errors.get(key)
+            approx = self._recent.get(key)
+        if known is not None:
+            return dict(known)
+        slot = self._slots["exact"]
+        with slot.lock:
+            slot.settle(view)
+            renderer = slot.renderer
             if approx is None:  # not served lately: render it here as well
                 approx = renderer.render(view.t, view.spatial_tol, view.temporal_tol).to_uint8(view.background)
             exact_frame = renderer.render(view.t, 0.0, 0.0)
-        exact = exact_frame.to_uint8(view.background)
-        diff = (approx.astype(np.float64) - exact.astype(np.float64)) / 255.0
-        rmse = float(np.sqrt(np.mean(diff * diff)))
-        return {
-            "t": view.t, "spatial_tol": view.spatial_tol, "temporal_tol": view.temporal_tol,
-            "rmse": rmse, "max_abs": float(np.abs(diff).max()),
-            "psnr_db": None if rmse == 0 else 20.0 * math.log10(1.0 / rmse),
-            "exact_ms": exact_frame.stats["ms"],
-        }
+        result = {"t": view.t, "spatial_tol": view.spatial_tol, "temporal_tol": view.temporal_tol,
+                  **psnr(approx, exact_frame.to_uint8(view.background)), "exact_ms": exact_frame.stats["ms"]}
+        with self._state:
+            self._errors[key] = result
+            while len(self._errors) > 16:
+                self._errors.popitem(last=False)
+        return dict(result)
 
     def close(self) -> None:
         with self._state:
@@ -262,43 +289,107 @@ class Session:
             self._plan = None
             self._ready.clear()
             self._recent.clear()
+            self._errors.clear()
+        self._scheduler.drop(self)
+
+    def describe(self, now: float) -> dict[str, Any]:
+        return {"sid": self.sid, "frames": self.frames, "ahead_rendered": self.ahead_rendered,
+                "inflight": self.inflight, "idle_s": 0.0 if self.inflight else round(now - self.last_active, 3)}
 
 
 class SessionPool:
-    """The sessions by id, least recently used first; at most ``max_sessions`` of them."""
+    """The sessions by id; at most ``max_sessions`` of them, and the pages waiting for one.
+
+    :meth:`admit` is called for every request: it returns the page's session (marked busy until
+    :meth:`release`), or None when the page must wait (call again later, or :meth:`leave`)."""
 
     def __init__(self, tree: Tree, *, budget: int | str, max_sessions: int, threads: int | None,
-                 background_pool: Executor, times=None):
+                 scheduler: Scheduler, times=None, idle_timeout: float = DEFAULT_IDLE_TIMEOUT):
         self.tree = tree
         self.budget = _units.parse_bytes(budget, "memory budget")
         self.max_sessions = max_sessions
+        self.idle_timeout = idle_timeout
         self.threads = threads
         self.times = times
-        self._pool = background_pool
-        self._sessions: OrderedDict[str, Session] = OrderedDict()
+        self._scheduler = scheduler
+        self._sessions: dict[str, Session] = {}
+        self._waiting: deque[str] = deque()
         self._lock = threading.Lock()
         self.evicted = 0
+        #: The shortest idle time of an evicted session (seconds): never below idle_timeout.
+        self.evicted_idle_min: float | None = None
 
-    def get(self, sid: str, view: View) -> Session:
-        """The session ``sid``, made (with ``view``'s settings) if it is new or was evicted."""
+    def admit(self, sid: str) -> Session | None:
+        now = time.monotonic()
         with self._lock:
             session = self._sessions.get(sid)
-            if session is not None:
-                self._sessions.move_to_end(sid)
-                return session
-        # Made outside the lock: a renderer checks its settings and may refuse them.
-        session = Session(sid, self.tree, view, self.budget, self.threads, self._pool, self.times)
+            if session is None:
+                if self._waiting and self._waiting[0] != sid:  # others came first
+                    if sid not in self._waiting:
+                        self._waiting.append(sid)
+                    return None
+                if len(self._sessions) >= self.max_sessions and not self._evict(now):
+                    if not self._waiting:
+                        self._waiting.append(sid)
+                    return None
+                if self._waiting:
+                    self._waiting.popleft()
+                session = Session(sid, self.tree, self.budget, self.threads, self._scheduler, self.times)
+                self._sessions[sid] = session
+            session.inflight += 1
+            return session
+
+    def _evict(self, now: float) -> bool:
+        """Closes the session idle longest, if one has been idle long enough (lock held)."""
+        idle = [s for s in self._sessions.values() if s.inflight == 0 and now - s.last_active >= self.idle_timeout]
+        if not idle:
+            return False
+        victim = min(idle, key=lambda s: s.last_active)
+        del self._sessions[victim.sid]
+        victim.close()
+        self.evicted += 1
+        waited = now - victim.last_active
+        self.evicted_idle_min = waited if self.evicted_idle_min is None else min(self.evicted_idle_min, waited)
+        return True
+
+    def release(self, session: Session) -> None:
         with self._lock:
-            existing = self._sessions.get(sid)
-            if existing is not None:  # another request of the same page made it meanwhile
-                self._sessions.move_to_end(sid)
-                return existing
-            self._sessions[sid] = session
-            while len(self._sessions) > self.max_sessions:
-                _, old = self._sessions.popitem(last=False)
-                old.close()
-                self.evicted += 1
-        return session
+            session.inflight -= 1
+            session.last_active = time.monotonic()
+
+    def leave(self, sid: str) -> None:
+        """``sid`` stops waiting for a session."""
+        with self._lock:
+            try:
+                self._waiting.remove(sid)
+            except ValueError:
+                pass
+
+    def retry_after(self) -> int:
+        """Seconds until a session may next make way (at least 1)."""
+        now = time.monotonic()
+        with self._lock:
+            waits = [self.idle_timeout - (now - s.last_active) for s in self._sessions.values() if s.inflight == 0]
+        return max(1, math.ceil(min(waits, default=self.idle_timeout)))
+
+    def close_session(self, sid: str) -> bool:
+        """Ends ``sid``'s session (its page went away); False if there was none."""
+        with self._lock:
+            session = self._sessions.pop(sid, None)
+        if session is None:
+            return False
+        session.close()
+        return True
+
+    @property
+    def waiting(self) -> int:
+        with self._lock:
+            return len(self._waiting)
+
+    def describe(self) -> list[dict[str, Any]]:
+        now = time.monotonic()
+        with self._lock:
+            return [s.describe(now) for s in self._sessions.values()]
 
     def __len__(self) -> int:
         with self._lock:

@@ -8,23 +8,30 @@ names make up the page's URL, so that a link reopens the same view.
 name       meaning                                                      default
 =========  ===========================================================  ==============
 t          time step, 0 to T-1                                          0
-ts, tt     spatial and temporal tolerance (>= 0; 0 and 0 are exact)     0, 0.01
+ts, tt     spatial and temporal tolerance (>= 0; 0 and 0 are exact)     0, 0
 az, el     camera azimuth and elevation in degrees (Camera.orbit)       30, 20
 zoom       zoom factor (1 frames the whole volume)                      1
 fov        vertical field of view in degrees; empty for orthographic    (orthographic)
 cmap       matplotlib colour map name                                   viridis
-op         opacity points ``value:alpha,value:alpha,...``               (the default ramp)
-range      colour range ``low,high``; empty for the data range          (data range)
+op         opacity points ``value:alpha,value:alpha,...`` (alpha per       (chosen from the
+           voxel length)                                                data's histogram)
+range      colour range ``low,high``; empty: the default ramp's range   (see op)
+           without ``op``, the data range with it
 scale      colour scale, ``linear`` or ``log``                          linear
 w, h       image width and height in pixels                             384, 384
-step       sample step along rays, in world units                       half a voxel side
+step       sample step along rays, in voxel lengths (the smallest       0.5
+           voxel spacing), so data in metres renders as on a unit grid
 shading    gradient shading, 0 or 1                                     0
+mode       ``composite`` or ``mip`` (maximum intensity projection)      composite
 bg         background ``r,g,b`` in [0, 1]                               0,0,0
 =========  ===========================================================  ==============
 
 Frame requests add ``sid`` (the page's session id), ``fmt`` (``jpeg`` or ``png``), ``q`` (JPEG
 quality), ``ahead`` (how many following steps to render ahead) and ``preview`` (1 while the
 user drags: the page asks for a smaller image and ahead=0).
+
+A frame's cost is bounded before it is rendered: :func:`estimated_samples` (pixels times the
+samples along their rays) must not exceed ``Limits.max_samples``.
 """
 
 from __future__ import annotations
@@ -37,25 +44,42 @@ from typing import Any, Mapping
 from .._defaults import DEFAULT_AZIMUTH, DEFAULT_COLORMAP, DEFAULT_ELEVATION, DEFAULT_STEP, DEFAULT_ZOOM
 from ..camera import Camera
 from ..errors import ParameterError, StepOutOfRangeError
-from ..settings import RenderSettings
+from ..settings import MODES, RenderSettings
 from ..transfer import TransferFunction
 
-__all__ = ["View", "FrameRequest", "parse_view", "parse_frame_request", "VIEW_KEYS", "REQUEST_KEYS", "Limits"]
+__all__ = ["View", "FrameRequest", "parse_view", "parse_frame_request", "VIEW_KEYS", "REQUEST_KEYS", "Limits",
+           "estimated_samples", "SampleBudgetError"]
 
-VIEW_KEYS = ("t", "ts", "tt", "az", "el", "zoom", "fov", "cmap", "op", "range", "scale", "w", "h", "step", "shading", "bg")
+VIEW_KEYS = ("t", "ts", "tt", "az", "el", "zoom", "fov", "cmap", "op", "range", "scale", "w", "h", "step", "shading",
+             "mode", "bg")
 REQUEST_KEYS = ("sid", "fmt", "q", "ahead", "preview")
 
-DEFAULT_TEMPORAL_TOL = 0.01
+#: Exact frames unless the page turns a tolerance on (and then it shows their measured error).
+DEFAULT_TEMPORAL_TOL = 0.0
 DEFAULT_SIZE = 384
 MAX_AHEAD = 8
 _SESSION_ID = re.compile(r"[A-Za-z0-9_-]{1,64}")
 
 
+#: Samples a frame may take at most (estimated before rendering): about a second of the
+#: core's ray march on two cores.
+DEFAULT_MAX_SAMPLES = 256_000_000
+
+
+class SampleBudgetError(ParameterError):
+    """A frame would take more samples than a request may (HTTP 413)."""
+
+    def __init__(self, message: str, samples: int, limit: int):
+        super().__init__(message)
+        self.samples, self.limit = samples, limit
+
+
 @dataclass(frozen=True)
 class Limits:
-    """What a request may ask for. ``max_side`` bounds each image side, ``min_step`` the sample
-    step (a tiny step would make one frame take minutes and hold the server); ``default_step``
-    is the step of a view that names none."""
+    """What a request may ask for. ``max_side`` bounds each image side, ``min_step`` and
+    ``max_step`` the sample step in voxel lengths, ``max_samples`` a frame's estimated samples
+    (a huge image or a tiny step would make one frame take minutes and hold the server);
+    ``default_step`` is the step of a view that names none."""
 
     steps: int
     max_side: int = 2048
@@ -63,6 +87,7 @@ class Limits:
     min_step: float = 0.05
     max_step: float = 64.0
     default_step: float = DEFAULT_STEP
+    max_samples: int = DEFAULT_MAX_SAMPLES
 
 
 @dataclass(frozen=True)
@@ -83,6 +108,7 @@ class View:
     step: float = DEFAULT_STEP
     shading: bool = False
     background: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    mode: str = "composite"
 
     # The parts of the view that the renderer's settings hold, by the name the page shows.
     def camera_key(self) -> tuple:
@@ -93,7 +119,7 @@ class View:
 
     def settings_key(self) -> tuple:
         """Everything that changes the renderer's pixels (not the step or the tolerances)."""
-        return (self.camera_key(), self.transfer_key(), (self.width, self.height), self.step, self.shading)
+        return (self.camera_key(), self.transfer_key(), (self.width, self.height), self.step, self.shading, self.mode)
 
     def changed(self, other: "View | None") -> list[str]:
         """Which renderer settings differ from ``other``, as words for the page."""
@@ -110,6 +136,8 @@ class View:
             names.append("sample step")
         if self.shading != other.shading:
             names.append("shading")
+        if self.mode != other.mode:
+            names.append("mode")
         return names
 
     def camera(self, tree) -> Camera:
@@ -121,7 +149,7 @@ class View:
     def render_settings(self, tree) -> RenderSettings:
         """The renderer's settings for this view of ``tree``."""
         return RenderSettings(self.width, self.height, self.camera(tree), self.transfer_function(), step=self.step,
-                              shading=self.shading, background=self.background)
+                              shading=self.shading, background=self.background, mode=self.mode)
 
     def query(self) -> dict[str, str]:
         """The view as query parameters (the inverse of :func:`parse_view`)."""
@@ -129,7 +157,7 @@ class View:
             "t": str(self.t), "ts": _num(self.spatial_tol), "tt": _num(self.temporal_tol),
             "az": _num(self.azimuth), "el": _num(self.elevation), "zoom": _num(self.zoom),
             "cmap": self.colormap, "scale": self.scale, "w": str(self.width), "h": str(self.height),
-            "step": _num(self.step), "shading": "1" if self.shading else "0",
+            "step": _num(self.step), "shading": "1" if self.shading else "0", "mode": self.mode,
             "bg": ",".join(_num(c) for c in self.background),
         }
         if self.fov is not None:
@@ -269,9 +297,12 @@ def parse_view(params: Mapping[str, str], limits: Limits) -> View:
         raise ParameterError(f"scale: choose linear or log, got {scale!r}")
     width = _integer(params, "w", DEFAULT_SIZE, "image size: the width", limits.min_side, limits.max_side, " pixels")
     height = _integer(params, "h", DEFAULT_SIZE, "image size: the height", limits.min_side, limits.max_side, " pixels")
-    step = _number(params, "step", limits.default_step, "the sample step (world units)", low=limits.min_step,
+    step = _number(params, "step", limits.default_step, "the sample step (voxel lengths)", low=limits.min_step,
                    high=limits.max_step)
     shading = _flag(params, "shading", False)
+    mode = (params.get("mode") or "composite").strip()
+    if mode not in MODES:
+        raise ParameterError(f"mode: choose {' or '.join(MODES)}, got {mode!r}")
     bg_text = params.get("bg")
     background = (0.0, 0.0, 0.0)
     if bg_text is not None and bg_text.strip() != "":
@@ -279,7 +310,8 @@ def parse_view(params: Mapping[str, str], limits: Limits) -> View:
         if len(rgb) != 3 or not all(0.0 <= c <= 1.0 for c in rgb):
             raise ParameterError(f"bg: expected r,g,b with components in [0, 1], got {bg_text!r}")
         background = (rgb[0], rgb[1], rgb[2])
-    view = View(t, ts, tt, az, el, zoom, fov, colormap, opacity, value_range, scale, width, height, step, shading, background)
+    view = View(t, ts, tt, az, el, zoom, fov, colormap, opacity, value_range, scale, width, height, step, shading,
+                background, mode)
     # The transfer function checks the colour map, the points and the range now, with messages
     # that name them ("unknown colour map 'virdis'; did you mean viridis?").
     view.transfer_function()
@@ -303,6 +335,47 @@ def parse_frame_request(params: Mapping[str, str], limits: Limits) -> FrameReque
     ahead = _integer(params, "ahead", 2, "the number of steps to render ahead", 0, MAX_AHEAD)
     preview = _flag(params, "preview", False)
     return FrameRequest(view, session, fmt, quality, 0 if preview else ahead, preview)
+
+
+def estimated_samples(view: View, tree) -> int:
+    """About how many samples ``view``'s frame of ``tree`` takes: the box's volume over the
+    volume one sample stands for (a pixel's footprint at the box's centre times the step),
+    at most every pixel's ray running the box's diagonal. For an orthographic view of the whole
+    box whose rays neither stop early nor skip empty space it is the count the core reports
+    (to a fraction of a percent); zoomed in, it is above it (part of the box is outside the
+    image); a perspective view's near side takes a few percent more."""
+    voxel = min(tree.spacing)
+    dt = view.step * voxel
+    pixels = view.width * view.height
+    longest = pixels * (tree.diagonal / dt)
+    lo, hi = tree.bounds
+    volume = math.prod(max(b - a, voxel) for a, b in zip(lo, hi))
+    half_angle = None if view.fov is None else math.radians(view.fov) / 2
+    if half_angle is None:
+        view_height = tree.diagonal / view.zoom
+    else:  # the view's height at the box's centre (Camera.orbit's distance)
+        distance = 0.5 * tree.diagonal / math.sin(half_angle) / view.zoom
+        view_height = 2 * distance * math.tan(half_angle)
+    pixel = view_height / view.height
+    return int(min(longest, volume / (pixel * pixel * dt)))
+
+
+def check_samples(view: View, tree, limits: Limits) -> int:
+    """``view``'s estimated samples, or a SampleBudgetError when they exceed the limit."""
+    samples = estimated_samples(view, tree)
+    if samples > limits.max_samples:
+        raise SampleBudgetError(
+            f"w, h, step: a {view.width} x {view.height} frame at step {view.step:g} would take about "
+            f"{_count(samples)} samples; the limit is {_count(limits.max_samples)} samples a frame (max_samples): "
+            f"ask for a smaller image, a larger step or a lower zoom", samples, limits.max_samples)
+    return samples
+
+
+def _count(n: int) -> str:
+    for unit, size in (("G", 1e9), ("M", 1e6), ("k", 1e3)):
+        if n >= size:
+            return f"{n / size:.3g}{unit}"
+    return str(n)
 
 
 def check_known(params: Mapping[str, Any], allowed: tuple[str, ...]) -> None:

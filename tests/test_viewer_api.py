@@ -41,7 +41,9 @@ def tree(data):
 
 @pytest.fixture(scope="module")
 def server(tree, data):
-    with running(create_app(tree, data=data, title="tiny shock", times=[0.5 * t for t in range(STEPS)])) as url:
+    # many tests, each with pages of its own: room for all of them
+    with running(create_app(tree, data=data, title="tiny shock", times=[0.5 * t for t in range(STEPS)],
+                            max_sessions=64)) as url:
         with httpx.Client(base_url=url, timeout=30) as client:
             yield client
 
@@ -152,6 +154,215 @@ def test_error_against_the_exact_frame(server, tree):
     assert e["psnr_db"] == pytest.approx(-20 * math.log10(e["rmse"]))
     same = server.get(f"/api/error?sid=err&t=3&ts=0&tt=0&{SIZE}").json()
     assert same["rmse"] == 0 and same["psnr_db"] is None
+
+
+def test_mip_frame_equals_the_renderers(server, tree):
+    query = f"sid=mip&t=1&mode=mip&az=50&el=25&cmap=inferno&{SIZE}&fmt=png&ahead=0"
+    image, meta = frame(server, query)
+    assert meta["mode"] == "mip"
+    v = View(t=1, azimuth=50, elevation=25, colormap="inferno", width=48, height=40, mode="mip")
+    r = tspvol.Renderer(tree, v.render_settings(tree))
+    assert np.array_equal(image, r.render(1).to_uint8())
+    composite, meta = frame(server, query.replace("mode=mip", "mode=composite"))
+    assert meta["mode"] == "composite" and np.abs(composite.astype(int) - image).mean() > 5
+    # the mode is a setting of the renderer: switching drops its images
+    assert meta["dropped"]["changed"] == ["mode"]
+
+
+def test_the_default_transfer_function_is_chosen_from_the_data(server, tree):
+    image, _ = frame(server, f"sid=auto&t=2&{SIZE}&fmt=png&ahead=0")
+    r = tspvol.Renderer(tree, 48, 40, transfer_function=tspvol.TransferFunction())  # resolved from the histogram
+    assert np.array_equal(image, r.render(2).to_uint8())
+    assert image.std() > 5  # it shows structure
+
+
+@pytest.mark.parametrize("view", ["", "&step=0.25&shading=1", "&fov=35&zoom=1.3", "&mode=mip"])
+def test_the_step_is_in_voxel_lengths_whatever_the_units(view):
+    """A data set in metres (spacing 0.0016) gives the frames of the same data on a unit grid."""
+    data = tspvol.datasets.shock_wave(nx=33, ny=17, nz=11, steps=2)
+    frames = []
+    for spacing in (None, (0.0016,) * 3):
+        tree = tspvol.build(data, brick=8, progress=False, spacing=spacing)
+        with running(create_app(tree)) as url, httpx.Client(base_url=url) as c:
+            info = c.get("/api/info").json()
+            assert info["defaults"]["step"] == "0.5" and info["limits"]["min_step"] == 0.05
+            frames.append(frame(c, f"t=1&az=40&el=15&w=61&h=47&fmt=png&ahead=0{view}")[0])
+    assert frames[0].std() > 5
+    assert np.array_equal(frames[0], frames[1])
+
+
+# ----------------------------------------------------------------------------- slices
+@pytest.fixture(scope="module")
+def holed():
+    """Odd sizes and anisotropic spacing."""
+    data = tspvol.datasets.shock_wave(nx=23, ny=11, nz=9, steps=3)
+    return data, tspvol.build(data, brick=8, spacing=(0.5, 1.0, 2.0), progress=False)
+
+
+def _through_colormap(values, cmap, lo, hi, log=False):
+    """Independently: values to 8-bit RGB by linear interpolation in matplotlib's 256-colour table."""
+    import matplotlib
+
+    table = matplotlib.colormaps[cmap](np.linspace(0, 1, 256))[:, :3]
+    v = np.log(values) if log else values
+    lo, hi = (np.log(lo), np.log(hi)) if log else (lo, hi)
+    u = np.clip((v - lo) / (hi - lo), 0, 1) * 255
+    rgb = np.stack([np.interp(u, np.arange(256), table[:, c]) for c in range(3)], axis=-1)
+    return np.rint(rgb * 255).astype(int)
+
+
+@pytest.mark.parametrize("axis, index", [("x", 6), ("y", 3), ("z", 2), ("x", 22), ("z", 0)])
+def test_a_slice_is_the_plane_through_the_colour_map(holed, axis, index):
+    data, tree = holed
+    with running(create_app(tree)) as url, httpx.Client(base_url=url) as c:
+        r = c.get(f"/api/slice?t=1&axis={axis}&index={index}&cmap=magma&range=1.5,3.5")
+        assert r.status_code == 200 and r.headers["content-type"] == "image/png"
+        image = iio.imread(r.content).astype(int)
+        meta = json.loads(r.headers["x-tspvol-slice"])
+    step = data[1]
+    plane = (step[:, :, index] if axis == "x" else step[:, index, :] if axis == "y" else step[index])[::-1]  # rows upwards
+    assert image.shape == plane.shape + (3,)
+    assert np.abs(image - _through_colormap(plane, "magma", 1.5, 3.5)).max() <= 1
+    assert image.std() > 5
+    assert meta["t"] == 1 and meta["axis"] == axis and meta["index"] == index and meta["range"] == [1.5, 3.5]
+    assert meta["position"] == pytest.approx(index * {"x": 0.5, "y": 1.0, "z": 2.0}[axis])
+    assert (meta["across"], meta["up"]) == {"x": ("y", "z"), "y": ("x", "z"), "z": ("x", "y")}[axis]
+
+
+def test_missing_voxels_are_grey_in_a_slice(holed):
+    from tspvol.server.slice import parse_slice_request, slice_image
+
+    data, tree = holed
+    step = data[1].copy()
+    step[2:5, 3:7, 4:9] = np.nan  # missing voxels, as a store with them reads back
+    request = parse_slice_request({"t": "1", "axis": "z", "index": "3", "cmap": "gray", "range": "1.5,3.5"}, tree)
+    image = slice_image(step, request).astype(int)
+    plane = step[3][::-1]
+    missing = np.isnan(plane)
+    assert missing.sum() == 4 * 5
+    assert (image[missing] == 128).all()
+    assert np.abs(image - _through_colormap(np.where(missing, 2, plane), "gray", 1.5, 3.5))[~missing].max() <= 1
+
+
+def test_slice_defaults_are_the_middle_plane_and_the_default_range(holed):
+    data, tree = holed
+    with running(create_app(tree)) as url, httpx.Client(base_url=url) as c:
+        image = iio.imread(c.get("/api/slice?t=2").content).astype(int)
+        logged = iio.imread(c.get("/api/slice?t=0&axis=y&scale=log&cmap=gray").content).astype(int)
+    lo, hi = tspvol.TransferFunction().resolve(tree).range
+    assert np.abs(image - _through_colormap(data[2][9 // 2][::-1], "viridis", lo, hi)).max() <= 1
+    lo, hi = tspvol.TransferFunction(scale="log").resolve(tree).range
+    assert np.abs(logged - _through_colormap(data[0][:, 11 // 2, :][::-1], "gray", lo, hi, log=True)).max() <= 1
+
+
+@pytest.mark.parametrize("query, status, message", [
+    ("axis=w", 400, "axis: choose x, y or z, got 'w'"),
+    ("axis=x&index=23", 400, "index: the x index 23 is out of range: 0 to 22"),
+    ("index=-1", 400, "index: the z index -1 is out of range"),
+    ("t=3", 400, "t: the step 3 is out of range: 0 to 2"),
+    ("range=2", 400, "range: expected two numbers low,high"),
+    ("range=3,1", 400, "range must have low < high"),
+    ("cmap=virdis", 400, "unknown colour map 'virdis'"),
+    ("w=10", 400, "unknown parameter 'w'"),
+])
+def test_a_bad_slice_request_names_the_parameter(holed, query, status, message):
+    _, tree = holed
+    with running(create_app(tree)) as url, httpx.Client(base_url=url) as c:
+        r = c.get(f"/api/slice?{query}")
+    assert r.status_code == status and message in r.json()["error"]
+
+
+# ----------------------------------------------------------------------------- cost bounds
+def test_the_sample_estimate_is_the_cores_count_for_a_whole_box(holed):
+    """Orthographic, the whole box in view, rays that never terminate: the estimate is the
+    number of samples the core takes."""
+    from tspvol.server.view import estimated_samples
+
+    _, tree = holed
+    lo, hi = tree.value_range
+    faint = tspvol.TransferFunction("viridis", [(lo - 1, 1e-6), (hi + 1, 1e-6)])
+    for v in (View(width=64, height=48), View(width=97, height=61, azimuth=75, elevation=-30, step=0.3)):
+        r = tspvol.Renderer(tree, v.width, v.height, v.camera(tree), faint, step=v.step)
+        assert estimated_samples(v, tree) == pytest.approx(r.render(0).stats["samples"], rel=0.01)
+
+
+def test_frames_over_the_sample_budget_get_413_and_render_ahead_shrinks(tree):
+    from tspvol.server.view import estimated_samples
+
+    small = View(width=48, height=40)
+    per_frame = estimated_samples(small, tree)
+    budget = 3 * per_frame  # render-ahead may take half of it: one frame of this size
+    with running(create_app(tree, max_samples=budget)) as url, httpx.Client(base_url=url) as c:
+        big = c.get("/api/frame?sid=b&w=96&h=80")  # four times the pixels
+        assert big.status_code == 413
+        body = big.json()
+        assert body["max_samples"] == budget and body["samples"] == estimated_samples(View(width=96, height=80), tree)
+        assert "the limit is" in body["error"] and "samples a frame (max_samples)" in body["error"]
+        assert c.get("/api/frame?sid=b&w=96&h=80&step=2&ahead=0").status_code == 200  # a larger step fits
+        _, meta = frame(c, f"sid=b&{SIZE}&ahead=4")
+        assert meta["samples_estimate"] == per_frame and meta["ahead_granted"] == 1
+        status = c.get("/api/status").json()
+        assert status["refused_samples"] == 1 and status["ahead_dropped"] == 1
+
+
+def test_a_request_whose_client_went_away_renders_nothing(tree):
+    """One worker, busy with a long frame: a request queued behind it whose client disconnects
+    is dropped, and its render-ahead never starts."""
+    with running(create_app(tree, workers=1)) as url:
+        slow = "sid=slow&w=1024&h=1024&step=0.05&shading=1&ahead=0"
+        with httpx.Client(base_url=url, timeout=60) as c:
+            import threading
+
+            done = threading.Event()
+            threading.Thread(target=lambda: (c.get(f"/api/frame?{slow}"), done.set()), daemon=True).start()
+            while httpx.get(url + "api/status").json()["sessions"] == 0:
+                time.sleep(0.01)  # the slow frame is rendering
+            with pytest.raises(httpx.ReadTimeout):
+                httpx.get(url + f"api/frame?sid=gone&{SIZE}&ahead=4", timeout=0.3)
+            assert done.wait(60)
+        for _ in range(100):
+            status = httpx.get(url + "api/status").json()
+            if status["cancelled"]:
+                break
+            time.sleep(0.05)
+        assert status["cancelled"] == 1 and status["jobs_cancelled"] == 1
+        gone = {s["sid"]: s for s in status["session_list"]}["gone"]
+        assert gone["frames"] == 0 and gone["ahead_rendered"] == 0 and status["queued_jobs"] == 0
+
+
+# ----------------------------------------------------------------------------- the Host header
+def test_only_host_headers_naming_this_server_are_answered(tree):
+    with running(create_app(tree)) as url, httpx.Client(base_url=url) as c:
+        port = int(url.rsplit(":", 1)[1].strip("/"))
+        for host in ("evil.example.com", f"evil.example.com:{port}", f"127.0.0.1:{port + 1}", "127.0.0.1",
+                     f"localhost.evil.example.com:{port}", f"[::2]:{port}", f"127.0.0.1:{port}x", ""):
+            for path in ("/", "/api/info", f"/api/frame?{SIZE}", "/api/slice", "/static/app.js"):
+                r = c.get(path, headers={"Host": host})
+                assert r.status_code == 421, (host, path)
+                assert "is not an address this server listens on" in r.json()["error"]
+        for host in (f"127.0.0.1:{port}", f"localhost:{port}", f"LOCALHOST:{port}"):
+            assert c.get("/api/info", headers={"Host": host}).status_code == 200, host
+            assert c.get(f"/api/frame?{SIZE}", headers={"Host": host}).status_code == 200, host
+
+
+def test_the_host_check_accepts_the_name_the_server_listens_on(tree):
+    import socket
+
+    try:
+        socket.create_server(("::1", 0), family=socket.AF_INET6).close()
+    except OSError:
+        pytest.skip("no IPv6 loopback here")
+    with running(create_app(tree), host="::1") as url, httpx.Client(base_url=url) as c:
+        port = int(url.rsplit(":", 1)[1].strip("/"))
+        assert url.startswith("http://[::1]:")
+        assert c.get("/api/info").status_code == 200
+        assert c.get("/api/info", headers={"Host": f"[::1]:{port}"}).status_code == 200
+        assert c.get("/api/info", headers={"Host": f"[0:0:0:0:0:0:0:1]:{port}"}).status_code == 200
+        assert c.get("/api/info", headers={"Host": f"evil.example.com:{port}"}).status_code == 421
+    with running(create_app(tree, allowed_hosts=["viewer.lab"])) as url, httpx.Client(base_url=url) as c:
+        port = int(url.rsplit(":", 1)[1].strip("/"))
+        assert c.get("/api/info", headers={"Host": f"viewer.lab:{port}"}).status_code == 200
+        assert c.get("/api/info", headers={"Host": f"other.lab:{port}"}).status_code == 421
 
 
 # ----------------------------------------------------------------------------- bad requests

@@ -46,7 +46,7 @@
   let lastKey = "";                // the frame on screen, as its error request names it
 
   const canvas = $("frame");
-  const ctx = canvas.getContext("2d");
+  const ctx = canvas.getContext("2d", { willReadFrequently: true });
   const stage = $("stage");
   const guides = $("guides");
 
@@ -251,6 +251,7 @@
     lastMeta = meta;
     lastKey = errorKey(q);
     overlay(meta);
+    placeTriad();
     canvas.dataset.t = meta.t;
     canvas.dataset.cmap = q.get("cmap") || "";
     canvas.dataset.mode = meta.mode;
@@ -300,9 +301,27 @@
       tol.className = "warn";
       const e = measured && measured.key === key ? measured : null;
       const psnr = e ? (e.psnr_db === null ? "identical to exact" : `PSNR ${fmt(e.psnr_db)} dB`) : "error being measured";
-      tol.textContent = `ts ${m.spatial_tol} tt ${m.temporal_tol}: ${psnr}`;
+      const ts = Number(m.spatial_tol) > 0 ? `ts ${m.spatial_tol} ` : "";
+      const tt = Number(m.temporal_tol) > 0 ? `tt ${m.temporal_tol} ` : "";
+      tol.textContent = `${ts}${tt}${psnr}`;
     }
     el.append(tol);
+  }
+
+  // The triad goes to the right-hand corner where the frame shows less of the volume.
+  function placeTriad() {
+    const box = $("triad");
+    const side = box.offsetWidth + 6;
+    const sx = canvas.width / stageW, sy = canvas.height / stageH;
+    const w = Math.max(1, Math.round(side * sx)), h = Math.max(1, Math.round(side * sy));
+    const lit = (y) => {
+      const d = ctx.getImageData(canvas.width - w, y, w, h).data;
+      let n = 0;
+      for (let i = 0; i < d.length; i += 4) if (Math.max(d[i], d[i + 1], d[i + 2]) > 24) n++;
+      return n;
+    };
+    const bottom = lit(canvas.height - h), top = lit(0);
+    box.classList.toggle("top", top < bottom);
   }
 
   let noticeTimer = 0;

@@ -1,7 +1,7 @@
 """A view of the data as the page asks for it: parsed and checked once from the query string.
 
-Every frame request carries the whole view (step, tolerances, camera, transfer function, image
-size), so a request never depends on what another tab or an earlier request set. The same
+Every frame request carries the whole view (step, tolerances, camera, transfer function, mode,
+image size), so a request never depends on what another tab or an earlier request set. The same
 names make up the page's URL, so that a link reopens the same view.
 
 =========  ===========================================================  ==============
@@ -13,7 +13,7 @@ az, el     camera azimuth and elevation in degrees (Camera.orbit)       30, 20
 zoom       zoom factor (1 frames the whole volume)                      1
 fov        vertical field of view in degrees; empty for orthographic    (orthographic)
 cmap       matplotlib colour map name                                   viridis
-op         opacity points ``value:alpha,value:alpha,...`` (alpha per       (chosen from the
+op         opacity points ``value:alpha,value:alpha,...`` (alpha per    (chosen from the
            voxel length)                                                data's histogram)
 range      colour range ``low,high``; empty: the default ramp's range   (see op)
            without ``op``, the data range with it
@@ -30,8 +30,8 @@ Frame requests add ``sid`` (the page's session id), ``fmt`` (``jpeg`` or ``png``
 quality), ``ahead`` (how many following steps to render ahead) and ``preview`` (1 while the
 user drags: the page asks for a smaller image and ahead=0).
 
-A frame's cost is bounded before it is rendered: :func:`estimated_samples` (pixels times the
-samples along their rays) must not exceed ``Limits.max_samples``.
+A frame's cost is bounded before it is rendered: :func:`estimated_samples` (about the pixels
+times the samples along their rays) must not exceed ``Limits.max_samples``.
 """
 
 from __future__ import annotations

@@ -407,3 +407,41 @@ def test_the_slice_panel_shows_the_servers_slice(page, url):
     # the page keeps the plane's world proportions: y is 15 long, z 22.5
     img = rect(page, "#slice")
     assert img["width"] / img["height"] == pytest.approx(16 / 24, rel=0.05)
+
+
+def test_frames_are_downscaled_to_the_sample_budget(browser, data):
+    """A server whose budget is below the stage's frame: the page asks for the largest frame that
+    fits and draws it over the whole image."""
+    from tspvol.server.view import View, estimated_samples
+
+    tree = tspvol.build(data, brick=16, progress=False)
+    budget = estimated_samples(View(width=200, height=200), tree)
+    with running(create_app(tree, max_samples=budget)) as address:
+        page = browser.new_page()
+        page.goto(address)
+        wait_for_frame(page, "c.dataset.t === '0'", 0)
+        meta = page.evaluate("window.tspvolViewer.meta")
+        stage = rect(page, "#stage")
+        assert meta["samples_estimate"] <= budget and meta["width"] < 0.75 * stage["width"]
+        assert meta["width"] / meta["height"] == pytest.approx(stage["width"] / stage["height"], rel=0.02)
+        assert rect(page, "#frame") == stage  # drawn over the whole image
+        assert "downscaled to the sample budget" in page.inner_text("#ov-cost")
+        page.close()
+
+
+def test_a_page_beyond_the_sessions_is_told_and_retries(browser, data):
+    tree = tspvol.build(data, brick=16, progress=False)
+    with running(create_app(tree, max_sessions=1, idle_timeout=3, queue_timeout=0.2)) as address:
+        first = browser.new_page()
+        first.goto(address)
+        wait_for_frame(first, "c.dataset.t === '0'", 0)
+        second = browser.new_page()
+        second.goto(address)
+        second.wait_for_function("/server busy: every session is in use/.test(document.getElementById('notice').textContent)",
+                                 timeout=TIMEOUT_MS)
+        assert frames(second) == 0 and second.is_hidden("#error")
+        first.close()  # its page-hide beacon frees the session
+        wait_for_frame(second, "c.dataset.t === '0'", 0)
+        status = httpx.get(address + "api/status").json()
+        assert status["evicted"] == 0 and status["refused_busy"] >= 1 and status["sessions"] == 1
+        second.close()

@@ -2,13 +2,17 @@
 sessions. Every answer is a frame or the documented 503 (with Retry-After); a page's session is
 kept for as long as it keeps asking (each client starts one session, ever); only sessions idle
 for the idle timeout are evicted; the sessions held never exceed the limit; memory stays within
-what the sessions' budgets allow. Bounded in requests and time; it stops by itself."""
+what the sessions' budgets allow, and a session that ends is freed at once (no reference cycle
+keeps its renderers for the garbage collector). Bounded in requests and time; it stops by
+itself."""
 
 from __future__ import annotations
 
+import gc
 import json
 import threading
 import time
+import weakref
 
 import httpx
 import pytest
@@ -42,6 +46,7 @@ def test_more_pages_than_sessions(tree):
     results: dict[int, list] = {i: [] for i in range(CLIENTS)}
     statuses: list[int] = []
     held: list[int] = []
+    made: dict[str, weakref.ref] = {}
     lock = threading.Lock()
     stop = threading.Event()
     with running(app) as url:
@@ -84,7 +89,10 @@ def test_more_pages_than_sessions(tree):
                     s = c.get("/api/status").json()
                     with lock:
                         held.append(s["sessions"])
+                        for session in app.state.viewer.sessions.held():
+                            made.setdefault(id(session), weakref.ref(session))
 
+        gc.disable()  # sessions must go by reference counting alone
         threads = [threading.Thread(target=client, args=(i,), daemon=True) for i in range(CLIENTS)]
         watcher = threading.Thread(target=monitor, daemon=True)
         started = time.perf_counter()
@@ -99,6 +107,15 @@ def test_more_pages_than_sessions(tree):
         assert not any(t.is_alive() for t in threads), "the clients did not finish"
         status = httpx.get(url + "api/status").json()
         rss_growth = _rss_bytes() - rss_before
+        for i in range(0, CLIENTS, 2):  # the pages that did not close
+            httpx.post(url + f"api/close?sid=c{i}")
+        assert httpx.get(url + "api/status").json()["sessions"] == 0
+        for _ in range(100):  # a worker may still finish a render-ahead frame of a closed session
+            if all(ref() is None for ref in made.values()):
+                break
+            time.sleep(0.05)
+        gc.enable()
+        assert len(made) >= SESSIONS and all(ref() is None for ref in made.values())
 
     # every client got all its frames; nothing but frames and the documented 503
     assert all(len(r) == FRAMES for r in results.values())

@@ -99,3 +99,47 @@ def test_a_jobs_error_reaches_its_caller_and_the_worker_goes_on(one_worker):
     with pytest.raises(ValueError, match="bad view"):
         one_worker.submit("a", "main", FOREGROUND, fail).future.result(WAIT)
     assert one_worker.submit("a", "main", FOREGROUND, lambda: 42).future.result(WAIT) == 42
+
+
+@pytest.fixture(scope="module")
+def tree():
+    import tspvol
+
+    tree = tspvol.build(tspvol.datasets.shock_wave(nx=16, ny=8, nz=8, steps=3), brick=8, progress=False)
+    # Loads matplotlib as the viewer does when it starts: imported inside a session's first
+    # render, it would keep that render's frames (pyparsing stores tracebacks at import).
+    tspvol.TransferFunction().resolve(tree)
+    return tree
+
+
+@pytest.mark.parametrize("queued", [True, False])
+def test_a_closed_session_is_freed_at_once(one_worker, tree, queued):
+    """Nothing keeps a closed session (and its renderers' memory) for the garbage collector:
+    not its cancelled render-ahead job, not the worker that ran its last job."""
+    import gc
+    import weakref
+
+    from tspvol.server.session import Session
+    from tspvol.server.view import FrameRequest, View
+
+    gc.disable()
+    try:
+        session = Session("a", tree, 16 << 20, 1, one_worker)
+        request = FrameRequest(View(width=16, height=16))
+        one_worker.submit(session, "main", FOREGROUND, lambda: session.render(request)).future.result(WAIT)
+        release = _gate(one_worker) if queued else None
+        session.render_ahead(request, 2)
+        if queued:
+            assert one_worker.pending(session) == 1
+        else:  # let render-ahead run to its end: the worker's last job was this session's
+            while one_worker.pending(session) or session.ahead_rendered < 2:
+                one_worker.submit("x", "main", FOREGROUND, lambda: None).future.result(WAIT)
+        freed = weakref.ref(session)
+        session.close()
+        del session
+        if release is not None:
+            release.set()
+        one_worker.submit("x", "main", FOREGROUND, lambda: None).future.result(WAIT)  # the worker is idle
+        assert freed() is None
+    finally:
+        gc.enable()

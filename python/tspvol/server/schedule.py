@@ -116,9 +116,11 @@ class Scheduler:
                     job = self._take()
                 if not job.future.set_running_or_notify_cancel():
                     self.cancelled += 1
+                    job = None
                     continue
                 key = (job.owner, job.slot)
                 self._running.add(key)
+            result = None
             try:
                 result = job.fn()
             except BaseException as exc:  # handed to whoever waits for the job
@@ -129,6 +131,8 @@ class Scheduler:
                 with self._cond:
                     self._running.discard(key)
                     self._cond.notify_all()  # a job of the same slot may now run
+                # An idle worker holds nothing of the session it served last.
+                job = result = key = None
 
     def close(self) -> None:
         """Cancels what is queued and stops the workers after their current job."""

@@ -22,9 +22,12 @@ served. A session with a request in flight, or one active lately, is never evict
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
 import math
 import threading
 import time
+import weakref
 from collections import OrderedDict, deque
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -52,6 +55,41 @@ DEFAULT_IDLE_TIMEOUT = 10.0
 
 _STAT_KEYS = ("ms", "traverse_ms", "render_ms", "composite_ms", "items_mean", "items_data", "items_skipped",
               "images_reused", "images_rendered", "bricks_loaded", "bytes_read", "samples")
+
+
+class _Trimmer:
+    """Gives freed memory back to the system a moment after a session is freed. glibc keeps
+    what a thread frees in that thread's arena, and each renderer's threads have their own, so
+    without this the memory of closed sessions stays counted against the process (on Linux;
+    elsewhere it does nothing)."""
+
+    DELAY_S = 0.5
+
+    def __init__(self):
+        name = ctypes.util.find_library("c")
+        try:
+            self._trim = ctypes.CDLL(name).malloc_trim if name else None
+        except (OSError, AttributeError):
+            self._trim = None
+        self._timer: threading.Timer | None = None
+        self._lock = threading.Lock()
+
+    def soon(self) -> None:
+        if self._trim is None:
+            return
+        with self._lock:
+            if self._timer is None:
+                self._timer = threading.Timer(self.DELAY_S, self._run)
+                self._timer.daemon = True
+                self._timer.start()
+
+    def _run(self) -> None:
+        with self._lock:
+            self._timer = None
+        self._trim(0)
+
+
+_trimmer = _Trimmer()
 
 
 def encode(rgb: np.ndarray, fmt: str, quality: int) -> bytes:
@@ -137,6 +175,7 @@ class Session:
         self.frames = 0  # frames served
         self.ahead_rendered = 0
         self.closed = False
+        weakref.finalize(self, _trimmer.soon)
 
     @property
     def renderer(self) -> Renderer | None:
@@ -284,9 +323,13 @@ class Session:
         return dict(result)
 
     def close(self) -> None:
+        """Ends the session. Nothing refers to it afterwards but a job still running, so its
+        renderers and their caches are freed as soon as that ends (a reference cycle would
+        keep them, native memory and all, until the garbage collector's next full pass)."""
         with self._state:
             self.closed = True
             self._plan = None
+            self._ahead_job = None  # the job refers back to this session
             self._ready.clear()
             self._recent.clear()
             self._errors.clear()
@@ -385,6 +428,11 @@ class SessionPool:
     def waiting(self) -> int:
         with self._lock:
             return len(self._waiting)
+
+    def held(self) -> list[Session]:
+        """The sessions held now."""
+        with self._lock:
+            return list(self._sessions.values())
 
     def describe(self) -> list[dict[str, Any]]:
         now = time.monotonic()

@@ -497,7 +497,7 @@ def test_a_page_beyond_the_sessions_waits_then_gets_503(tree):
         _, first = frame(c, f"sid=active&tt=1&{SIZE}&ahead=0")
         r = c.get(f"/api/frame?sid=newcomer&{SIZE}")
         assert r.status_code == 503
-        assert 1 <= int(r.headers["retry-after"]) <= 60
+        assert 1 <= int(r.headers["retry-after"]) <= 2
         assert "every session is in use (1 pages are active)" in r.json()["error"]
         assert c.get(f"/api/error?sid=newcomer&tt=1&{SIZE}").status_code == 503
         _, again = frame(c, f"sid=active&t=1&tt=1&{SIZE}&ahead=0")

@@ -52,6 +52,8 @@ MIN_BUDGET = 16 << 20
 RECENT_FRAMES = 2
 #: Seconds without a request after which a session may make way for a new page.
 DEFAULT_IDLE_TIMEOUT = 10.0
+#: A waiting page is told to retry within this many seconds: a page may close at any moment.
+MAX_RETRY_AFTER_S = 2
 
 _STAT_KEYS = ("ms", "traverse_ms", "render_ms", "composite_ms", "items_mean", "items_data", "items_skipped",
               "images_reused", "images_rendered", "bricks_loaded", "bytes_read", "samples")
@@ -409,11 +411,11 @@ class SessionPool:
                 pass
 
     def retry_after(self) -> int:
-        """Seconds until a session may next make way (at least 1)."""
+        """Seconds until a session may next make way: 1 to MAX_RETRY_AFTER_S."""
         now = time.monotonic()
         with self._lock:
             waits = [self.idle_timeout - (now - s.last_active) for s in self._sessions.values() if s.inflight == 0]
-        return max(1, math.ceil(min(waits, default=self.idle_timeout)))
+        return max(1, min(MAX_RETRY_AFTER_S, math.ceil(min(waits, default=self.idle_timeout))))
 
     def close_session(self, sid: str) -> bool:
         """Ends ``sid``'s session (its page went away); False if there was none."""

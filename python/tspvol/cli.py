@@ -672,7 +672,7 @@ def serve(
     port: int = typer.Option(8000, min=0, max=65535, help="TCP port (0: any free port)."),
     host: str = typer.Option("127.0.0.1", help="Address to listen on; 0.0.0.0 opens the viewer to the network."),
     memory_budget: str = typer.Option("256MB", help="Cache budget of each page's renderer (bricks and partial images)."),
-    sessions: int = typer.Option(8, min=1, help="Pages (browser tabs) served at once; the least recently used is dropped beyond."),
+    sessions: int = typer.Option(8, min=1, help="Pages (browser tabs) served at once; beyond, an idle one makes way or the new page waits (503)."),
     max_size: int = typer.Option(2048, min=8, max=16384, help="Largest image side a page may ask for, in pixels."),
     threads: Optional[int] = typer.Option(None, min=1, help="Render threads per frame (default: all cores)."),
     inputs: InputOptions = None,

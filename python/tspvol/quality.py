@@ -35,7 +35,7 @@ import numpy as np
 
 from .errors import InputTypeError, ParameterError
 
-__all__ = ["unit_float", "over_black", "mse", "psnr_of_mse", "psnr", "ssim", "flip", "compare"]
+__all__ = ["unit_float", "over_black", "mse", "max_abs", "psnr_of_mse", "psnr", "ssim", "flip", "compare"]
 
 
 def unit_float(image) -> np.ndarray:
@@ -68,6 +68,12 @@ def mse(a, b) -> float:
     """Mean squared difference over every pixel and channel."""
     a, b = _pair(a, b)
     return float(np.mean((a - b) ** 2))
+
+
+def max_abs(a, b) -> float:
+    """The largest difference of any pixel's channel."""
+    a, b = _pair(a, b)
+    return float(np.abs(a - b).max())
 
 
 def psnr_of_mse(mean_squared_error: float) -> float:
@@ -113,4 +119,4 @@ def compare(reference, image) -> dict:
     """``psnr``, ``ssim``, ``flip`` (None without flip-evaluator) and ``max_abs`` (the largest
     absolute difference on the unit scale) of ``image`` against ``reference``."""
     a, b = _pair(reference, image)
-    return {"psnr": psnr(a, b), "ssim": ssim(a, b), "flip": flip(a, b), "max_abs": float(np.abs(a - b).max())}
+    return {"psnr": psnr(a, b), "ssim": ssim(a, b), "flip": flip(a, b), "max_abs": max_abs(a, b)}

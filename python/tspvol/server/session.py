@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from .. import _units
+from .. import _units, quality
 from ..render import Frame, Renderer
 from ..tree import Tree
 from .schedule import AHEAD, ERROR, FOREGROUND, Job, Scheduler
@@ -103,11 +103,12 @@ def encode(rgb: np.ndarray, fmt: str, quality: int) -> bytes:
 
 
 def psnr(approx: np.ndarray, exact: np.ndarray) -> dict[str, float | None]:
-    """RMSE, largest difference and PSNR (dB, None when equal) of two 8-bit images, on [0, 1]."""
-    diff = (approx.astype(np.float64) - exact.astype(np.float64)) / 255.0
-    rmse = float(np.sqrt(np.mean(diff * diff)))
-    return {"rmse": rmse, "max_abs": float(np.abs(diff).max()),
-            "psnr_db": None if rmse == 0 else 20.0 * math.log10(1.0 / rmse)}
+    """RMSE, largest difference and PSNR (dB, None when equal) of two 8-bit images, on [0, 1]
+    (:mod:`tspvol.quality`'s conventions)."""
+    error = quality.mse(approx, exact)
+    db = quality.psnr_of_mse(error)
+    return {"rmse": math.sqrt(error), "max_abs": quality.max_abs(approx, exact),
+            "psnr_db": None if math.isinf(db) else db}
 
 
 @dataclass

@@ -2,30 +2,14 @@
 
 from __future__ import annotations
 
-import numbers
 from dataclasses import dataclass
-from typing import Any
 
 from . import _core
+from ._checks import real, reals
 from ._defaults import DEFAULT_AZIMUTH, DEFAULT_ELEVATION, DEFAULT_ZOOM
 from .errors import InputTypeError
 
 __all__ = ["Camera"]
-
-
-def _vec(value: Any, what: str) -> tuple[float, float, float]:
-    if isinstance(value, (str, bytes)) or not hasattr(value, "__iter__"):
-        raise InputTypeError(f"camera {what} must be three numbers, got {value!r}")
-    v = tuple(value)
-    if len(v) != 3 or any(isinstance(x, bool) or not isinstance(x, numbers.Real) for x in v):
-        raise InputTypeError(f"camera {what} must be three numbers, got {value!r}")
-    return tuple(float(x) for x in v)  # type: ignore[return-value]
-
-
-def _number(value: Any, what: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise InputTypeError(f"{what} must be a number, got {value!r}")
-    return float(value)
 
 
 @dataclass(frozen=True)
@@ -44,13 +28,12 @@ class Camera:
     height: float | None = None
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "position", _vec(self.position, "position"))
-        object.__setattr__(self, "look_at", _vec(self.look_at, "look_at"))
-        object.__setattr__(self, "up", _vec(self.up, "up"))
+        for name in ("position", "look_at", "up"):
+            object.__setattr__(self, name, reals(getattr(self, name), 3, f"camera {name}"))
         for name in ("fov", "height"):
             v = getattr(self, name)
             if v is not None:
-                object.__setattr__(self, name, _number(v, f"camera {name}"))
+                object.__setattr__(self, name, real(v, f"camera {name}"))
         _core.check_camera(self)
 
     @property
@@ -66,6 +49,6 @@ class Camera:
         if core is None:
             raise InputTypeError(f"Camera.orbit needs a tspvol.Tree, got {type(tree).__name__}")
         position, look_at, up, height = core.orbit(
-            _number(azimuth, "azimuth"), _number(elevation, "elevation"), _number(zoom, "zoom"),
-            None if fov is None else _number(fov, "fov"))
+            real(azimuth, "azimuth"), real(elevation, "elevation"), real(zoom, "zoom"),
+            None if fov is None else real(fov, "fov"))
         return cls(tuple(position), tuple(look_at), tuple(up), fov=fov, height=height)

@@ -10,13 +10,12 @@ they share are the constants below.
 from __future__ import annotations
 
 import dataclasses
-import numbers
 from dataclasses import dataclass
 from typing import Any
 
-import numpy as np
 
 from . import _core
+from ._checks import flag, integer, real, reals
 from ._defaults import (
     DEFAULT_AZIMUTH,
     DEFAULT_BACKGROUND,
@@ -48,27 +47,11 @@ __all__ = [
 MODES = ("composite", "mip")
 
 
-def _integer(value: Any, what: str) -> int:
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
-        raise InputTypeError(f"{what} must be an integer, got {value!r}")
-    return int(value)
-
-
-def _real(value: Any, what: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise InputTypeError(f"{what} must be a number, got {value!r}")
-    return float(value)
-
-
 def _colour(value: Any, what: str) -> tuple[float, float, float]:
-    if isinstance(value, (str, bytes)) or not hasattr(value, "__iter__"):
-        raise InputTypeError(f"{what} must be an RGB triple, got {value!r}")
-    c = tuple(value)
-    if len(c) != 3 or any(isinstance(v, bool) or not isinstance(v, numbers.Real) for v in c):
-        raise InputTypeError(f"{what} must be three numbers (r, g, b), got {value!r}")
-    if not all(0.0 <= float(v) <= 1.0 for v in c):
+    c = reals(value, 3, what, "(r, g, b)")
+    if not all(0.0 <= v <= 1.0 for v in c):
         raise ParameterError(f"{what} must be three values in [0, 1], got {value!r}")
-    return tuple(float(v) for v in c)  # type: ignore[return-value]
+    return c  # type: ignore[return-value]
 
 
 @dataclass(frozen=True)
@@ -97,20 +80,17 @@ class RenderSettings:
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
-        set_(self, "width", _integer(self.width, "width"))
-        set_(self, "height", _integer(self.height, "height"))
+        set_(self, "width", integer(self.width, "width"))
+        set_(self, "height", integer(self.height, "height"))
         if self.camera is not None and not isinstance(self.camera, Camera):
             raise InputTypeError(f"camera must be a tspvol.Camera or None, got {type(self.camera).__name__}")
         if self.transfer_function is not None and not isinstance(self.transfer_function, TransferFunction):
             raise InputTypeError(
                 f"transfer_function must be a tspvol.TransferFunction or None, got {type(self.transfer_function).__name__}")
-        set_(self, "step", _real(self.step, "step"))
-        if isinstance(self.shading, np.bool_):
-            set_(self, "shading", bool(self.shading))
-        if not isinstance(self.shading, bool):
-            raise InputTypeError(f"shading must be True or False, got {self.shading!r}")
+        set_(self, "step", real(self.step, "step"))
+        set_(self, "shading", flag(self.shading, "shading"))
         set_(self, "background", _colour(self.background, "background"))
-        set_(self, "termination", _real(self.termination, "termination"))
+        set_(self, "termination", real(self.termination, "termination"))
         if not isinstance(self.mode, str):
             raise InputTypeError(f"mode must be 'composite' or 'mip', got {self.mode!r}")
         _core.check_settings(self)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import numbers
 import dataclasses
 from dataclasses import dataclass, field
 from typing import Any, Sequence
@@ -10,6 +9,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from . import _core
+from ._checks import real, reals
 from .errors import InputTypeError, ParameterError
 
 __all__ = ["TransferFunction", "colormap_table", "colormap_names"]
@@ -84,9 +84,9 @@ def _points(opacity: Any) -> tuple[tuple[float, float], ...]:
         pairs = [tuple(p) for p in opacity]
     except TypeError:
         raise InputTypeError(f"opacity must be a list of (value, alpha) pairs, got {opacity!r}") from None
-    if any(len(p) != 2 or any(isinstance(x, bool) or not isinstance(x, numbers.Real) for x in p) for p in pairs):
+    if any(len(p) != 2 for p in pairs):
         raise InputTypeError(f"opacity must be a list of (value, alpha) pairs of numbers, got {opacity!r}")
-    return tuple((float(v), float(a)) for v, a in pairs)
+    return tuple(reals(p, 2, "an opacity point", "(value, alpha)") for p in pairs)
 
 
 #: The default transfer function (``opacity=None``): an opacity ramp from the DEFAULT_RAMP[0]
@@ -124,27 +124,17 @@ class TransferFunction:
         if self.opacity is not None:
             object.__setattr__(self, "opacity", _points(self.opacity))
         if self.range is not None:
-            r = self.range
-            if isinstance(r, (str, bytes)) or not hasattr(r, "__iter__"):
-                raise InputTypeError(f"range must be (low, high), got {r!r}")
-            r = tuple(r)
-            if len(r) != 2 or any(isinstance(x, bool) or not isinstance(x, numbers.Real) for x in r):
-                raise InputTypeError(f"range must be (low, high), got {self.range!r}")
-            object.__setattr__(self, "range", (float(r[0]), float(r[1])))
+            object.__setattr__(self, "range", reals(self.range, 2, "range", "(low, high)"))
         if not isinstance(self.scale, str):
             raise InputTypeError(f"scale must be 'linear' or 'log', got {self.scale!r}")
         if self.unit is not None:
-            if isinstance(self.unit, bool) or not isinstance(self.unit, numbers.Real):
-                raise InputTypeError(f"unit must be a length in world units or None, got {self.unit!r}")
-            object.__setattr__(self, "unit", float(self.unit))
+            object.__setattr__(self, "unit", real(self.unit, "unit (a length in world units)"))
         _core.check_transfer_function(self)
 
     @classmethod
     def ramp(cls, low: float, high: float, alpha: float, colormap: Any = "viridis", **kwargs) -> "TransferFunction":
         """Opacity 0 at ``low`` rising linearly to ``alpha`` at ``high``, colours over [low, high]."""
-        for name, v in (("low", low), ("high", high), ("alpha", alpha)):
-            if isinstance(v, bool) or not isinstance(v, numbers.Real):
-                raise InputTypeError(f"{name} must be a number, got {v!r}")
+        low, high, alpha = real(low, "low"), real(high, "high"), real(alpha, "alpha")
         return cls(colormap, [(low, 0.0), (high, alpha)], range=kwargs.pop("range", (low, high)), **kwargs)
 
     def resolve(self, tree) -> "TransferFunction":

@@ -6,7 +6,6 @@ import contextlib
 import functools
 import json
 import math
-import numbers
 import os
 import time
 from typing import Any
@@ -14,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from . import _core
+from ._checks import flag, integer, real, reals
 from .errors import InputTypeError, ParameterError, ShapeError
 
 __all__ = ["Tree", "build", "open"]
@@ -24,16 +24,6 @@ def _float32(array) -> np.ndarray:
     refuses naming the step and voxel; numpy's own overflow warning would only repeat that."""
     with np.errstate(over="ignore", invalid="ignore"):
         return np.ascontiguousarray(array, dtype=np.float32)
-
-
-def _vector3(value: Any, what: str) -> tuple[float, float, float]:
-    """Three numbers (x, y, z); their values are the core's to check."""
-    if isinstance(value, (str, bytes)) or not hasattr(value, "__iter__"):
-        raise InputTypeError(f"{what} must be three numbers (x, y, z), got {value!r}")
-    v = tuple(value)
-    if len(v) != 3 or any(isinstance(x, bool) or not isinstance(x, numbers.Real) for x in v):
-        raise InputTypeError(f"{what} must be three numbers (x, y, z), got {value!r}")
-    return tuple(float(x) for x in v)  # type: ignore[return-value]
 
 
 @contextlib.contextmanager
@@ -267,19 +257,16 @@ def _opened(path: str):
 
 
 def _step(t: Any) -> int:
-    if isinstance(t, bool) or not isinstance(t, numbers.Integral):
-        raise InputTypeError(f"step t must be an integer, got {t!r}")
-    if abs(int(t)) > 2**62:
+    t = integer(t, "step t")
+    if abs(t) > 2**62:
         from .errors import StepOutOfRangeError
 
         raise StepOutOfRangeError(f"step {t} is out of range")
-    return int(t)
+    return t
 
 
 def _tolerance(value: Any, what: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise InputTypeError(f"{what} must be a number, got {value!r}")
-    return float(value)
+    return real(value, what)
 
 
 def _is_reader(data: Any) -> bool:
@@ -320,12 +307,10 @@ def build(
     ``docs/store.md``); the store appears at ``path`` only once complete, and a failed build
     leaves nothing behind.
     """
-    if brick is not None and (isinstance(brick, bool) or not isinstance(brick, numbers.Integral)):
-        raise InputTypeError(f"brick must be an integer or None, got {brick!r}")
+    brick = None if brick is None else integer(brick, "brick")
     if not isinstance(metric, str):
         raise InputTypeError(f"metric must be a string, got {metric!r}")
-    if not isinstance(progress, bool):
-        raise InputTypeError(f"progress must be True or False, got {progress!r}")
+    progress = flag(progress, "progress")
     if _is_xarray(data):  # an xarray object: read (with its coordinates) like a file
         from .readers import open_reader
 
@@ -333,8 +318,8 @@ def build(
     if _is_reader(data):
         spacing = spacing if spacing is not None else getattr(data, "spacing", None)
         origin = origin if origin is not None else getattr(data, "origin", None)
-    spacing = (1.0, 1.0, 1.0) if spacing is None else _vector3(spacing, "spacing")
-    origin = (0.0, 0.0, 0.0) if origin is None else _vector3(origin, "origin")
+    spacing = (1.0, 1.0, 1.0) if spacing is None else reals(spacing, 3, "spacing")
+    origin = (0.0, 0.0, 0.0) if origin is None else reals(origin, 3, "origin")
     reader, shape = _series_shape(data)
     if brick is None:
         brick = _core.default_brick((shape[3], shape[2], shape[1]))

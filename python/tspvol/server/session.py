@@ -37,7 +37,7 @@ import numpy as np
 from .. import _units, quality
 from ..render import Frame, Renderer
 from ..tree import Tree
-from .schedule import AHEAD, ERROR, FOREGROUND, Job, Scheduler
+from .schedule import AHEAD, Job, Scheduler
 from .view import FrameRequest, View
 
 __all__ = ["Session", "SessionPool", "ServedFrame", "encode", "psnr"]

@@ -731,5 +731,33 @@ def animate(
     )
 
 
+# ----------------------------------------------------------------------------- verify
+@app.command(short_help="Check every chunk and table of a store.")
+def verify(
+    store: Path = typer.Argument(..., metavar="STORE", help="A store written by 'tspvol build'.", show_default=False),
+    repair: bool = typer.Option(False, "--repair",
+                                help="First put back a store that a killed build left moved aside (when nothing is "
+                                     "at STORE), and remove the .partial-PID and .old-PID folders of builds whose "
+                                     "process no longer runs."),
+) -> None:
+    """Check STORE as a read would, all of it: its metadata, every array's metadata, the
+    tables (checksums, content hashes, agreement with each other) and every brick chunk
+    (presence, size, file type, checksum, content hash, value range), and look for folders
+    that killed builds left beside it. Prints one line per problem, naming the file, then a
+    summary; exit code 0 when the store is sound, 1 when anything is wrong, 2 when STORE is
+    not there or the arguments are wrong (see docs/store.md)."""
+    from . import _core
+
+    if repair:
+        for line in _core.repair_store(str(store)):
+            typer.echo(line)
+    problems, notes, summary = _core.verify_store(str(store))
+    for line in problems + notes:
+        typer.echo(line)
+    typer.echo(f"{summary}: {len(problems)} problem{'' if len(problems) == 1 else 's'}" if problems else f"{summary}: sound")
+    if problems:
+        raise typer.Exit(1)
+
+
 if __name__ == "__main__":
     main()

@@ -481,6 +481,21 @@ fn check_transfer_function(transfer: TransferArg<'_>) -> PyResult<()> {
     transfer.transfer().and_then(|t| t.validate()).map_err(to_py)
 }
 
+/// Checks every chunk and table of the store at `path` (`tspvol verify`): its problems (one
+/// line each, naming the file), remarks that are not problems, and a summary line.
+#[pyfunction]
+fn verify_store(py: Python<'_>, path: std::path::PathBuf) -> PyResult<(Vec<String>, Vec<String>, String)> {
+    let report = py.detach(|| store::verify(&path)).map_err(to_py)?;
+    Ok((report.problems, report.notes, report.summary))
+}
+
+/// Puts back or removes what killed builds left beside the store at `path`
+/// (`tspvol verify --repair`): one line per thing done.
+#[pyfunction]
+fn repair_store(py: Python<'_>, path: std::path::PathBuf) -> PyResult<Vec<String>> {
+    py.detach(|| store::repair(&path)).map_err(to_py)
+}
+
 #[pyclass(module = "tspvol._core")]
 struct CoreRenderer {
     renderer: Renderer,
@@ -594,6 +609,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(check_camera, m)?)?;
     m.add_function(wrap_pyfunction!(default_brick, m)?)?;
     m.add_function(wrap_pyfunction!(check_transfer_function, m)?)?;
+    m.add_function(wrap_pyfunction!(verify_store, m)?)?;
+    m.add_function(wrap_pyfunction!(repair_store, m)?)?;
     m.add("DEFAULT_MEMORY_BUDGET", tspvol_core::render::renderer::DEFAULT_MEMORY_BUDGET)?;
     m.add("DEFAULT_TERMINATION", tspvol_core::render::renderer::DEFAULT_TERMINATION)?;
     m.add("MIN_STEP", tspvol_core::render::settings::MIN_STEP)?;

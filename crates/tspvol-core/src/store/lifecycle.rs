@@ -118,12 +118,37 @@ fn is_store(path: &Path) -> bool {
     serde_json::from_str::<serde_json::Value>(&text).is_ok_and(|v| v["attributes"].get("tspvol").is_some())
 }
 
-/// Removes the `<name><marker><pid>` folders in `parent` whose process no longer runs.
-fn remove_stale(parent: &Path, name: &str, marker: &str) {
+/// A folder that a build killed outright left beside its target: its partial folder
+/// (`<name>.partial-<pid>`) or the store it moved aside (`<name>.old-<pid>`).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Leftover {
+    pub path: PathBuf,
+    pub pid: u32,
+    /// True for a moved-aside store (`.old-`), false for a partial folder.
+    pub old: bool,
+}
+
+/// The leftovers of builds of `target` whose process no longer runs (never this process's).
+pub fn leftovers(target: &Path) -> Vec<Leftover> {
+    let Ok(absolute) = std::path::absolute(target) else {
+        return Vec::new();
+    };
+    let (Some(parent), Some(name)) = (absolute.parent(), absolute.file_name().and_then(|n| n.to_str())) else {
+        return Vec::new();
+    };
+    let mut found: Vec<Leftover> =
+        [(PARTIAL, false), (OLD, true)].iter().flat_map(|&(marker, old)| dead(parent, name, marker, old)).collect();
+    found.sort_by(|a, b| a.path.cmp(&b.path));
+    found
+}
+
+/// The `<name><marker><pid>` folders in `parent` whose process no longer runs.
+fn dead(parent: &Path, name: &str, marker: &str, old: bool) -> Vec<Leftover> {
     let Ok(entries) = std::fs::read_dir(parent) else {
-        return;
+        return Vec::new();
     };
     let prefix = format!("{name}{marker}");
+    let mut found = Vec::new();
     for entry in entries.flatten() {
         let file_name = entry.file_name();
         let Some(pid) = file_name.to_str().and_then(|n| n.strip_prefix(&prefix)) else {
@@ -133,8 +158,25 @@ fn remove_stale(parent: &Path, name: &str, marker: &str) {
             continue;
         };
         if pid != std::process::id() && !process_alive(pid) {
-            remove(&entry.path());
+            found.push(Leftover { path: entry.path(), pid, old });
         }
+    }
+    found
+}
+
+/// Removes the `<name><marker><pid>` folders in `parent` whose process no longer runs.
+fn remove_stale(parent: &Path, name: &str, marker: &str) {
+    for leftover in dead(parent, name, marker, marker == OLD) {
+        remove(&leftover.path);
+    }
+}
+
+/// Removes a leftover folder (a symbolic link in its place is removed, not followed).
+pub fn remove_leftover(path: &Path) -> std::io::Result<()> {
+    match std::fs::symlink_metadata(path) {
+        Ok(m) if m.is_dir() => std::fs::remove_dir_all(path),
+        Ok(_) => std::fs::remove_file(path),
+        Err(e) => Err(e),
     }
 }
 

@@ -12,36 +12,94 @@
 //! - `spans`: int64 `[2T - 1, 2]`: a, b of each time span in preorder.
 //! - `stats`: float64 `[N, 2T - 1, 5]`: mean, spatial error, temporal error, min, max.
 //! - `padded_range`: float32 `[leaves, T, 2]`: value range of each padded brick.
+//! - `brick_hash`: uint64 `[leaves, T]`: the content hash of each brick chunk, decoded.
 //! - the group's attribute `tspvol`: format, version, shape, spacing, origin, brick, metric,
-//!   dtype, value range, source, and `complete: true`, written last.
+//!   dtype, value range, source, the content hashes of the tables (`hashes`), and
+//!   `complete: true`, written last.
+//!
+//! What is read is checked before it is used: the sizes the metadata gives against the
+//! tree's limits before anything of that size is allocated, the metadata of every array
+//! against what the group's metadata implies (a shape, data type, endianness, chunk grid or
+//! codec that differs is refused at `open`), each table against its content hash, and each
+//! brick, when read, against its checksum, its content hash (its identity: a chunk moved or
+//! copied to another (leaf, step) fails) and its padded range.
 //!
 //! This file holds the format (creating its arrays, writing and checking its tables and
 //! metadata, `open`) and `StoreSource`, the store's bricks; beside it:
+//! - `codec`: the codec chain, decoding within bounded sizes, the content hash;
+//! - `file`: reading a file of a store (regular files only, bounded in size and in time);
+//! - `verify`: checking every chunk and table of a store, and removing (or restoring) what
+//!   killed builds left beside it;
 //! - `writer`: a build into a store (`StoreWriter`), step by step, one step in memory at a
 //!   time, then the statistics computed by reading each leaf's bricks back;
 //! - `lifecycle`: where a build writes (`<path>.partial-<pid>`) and how the finished store
 //!   replaces what was at its path, atomically.
 
+mod codec;
+mod file;
 mod lifecycle;
+mod verify;
 mod writer;
 
+pub use verify::{repair, verify, Report};
 pub use writer::StoreWriter;
 
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 
-use serde_json::{json, Value};
-use zarrs::array::{data_type, Array, ArrayBuilder, CodecOptions};
+use serde_json::{json, Map, Value};
+use zarrs::array::{data_type, Array, ArrayBuilder, ArrayMetadataV3, CodecOptions};
 use zarrs::filesystem::FilesystemStore;
 
 use crate::brick::{Brick, BrickSink, BrickSource, Layout, GHOST_HI, GHOST_LO};
 use crate::error::{Error, Result};
-use crate::tsp::octree::Node;
+use crate::tsp::octree::{Node, TreeSize};
 use crate::tsp::{Metric, Octree, SpanStats, TimeTree, Tree};
 use crate::volume::Grid;
+use codec::LittleEndian;
 
 pub const FORMAT: &str = "tspvol";
+/// The format version this tspvol writes.
 pub const FORMAT_VERSION: u64 = 1;
+/// The format versions this tspvol reads. A new version says here what it adds (`open` reads
+/// the tables of the version it finds), so that stores of the older ones keep opening.
+pub const READABLE_VERSIONS: std::ops::RangeInclusive<u64> = 1..=1;
+
+/// The largest group `zarr.json`: the metadata with a physical time per step (`MAX_STEPS` of
+/// them) and a description of the input.
+const MAX_GROUP_METADATA: u64 = 64 << 20;
+/// The largest array `zarr.json` (a few hundred bytes when tspvol writes it).
+const MAX_ARRAY_METADATA: u64 = 1 << 20;
+
+/// An array of the store beside `bricks`: its name and dimension names. Each is one chunk, its
+/// content hash recorded in the group's metadata (`hashes`).
+struct Table {
+    name: &'static str,
+    dims: &'static [&'static str],
+}
+
+const NODES: Table = Table { name: "nodes", dims: &["node", "node_field"] };
+const SPANS: Table = Table { name: "spans", dims: &["span", "bound"] };
+const STATS: Table = Table { name: "stats", dims: &["node", "span", "stat"] };
+const PADDED_RANGE: Table = Table { name: "padded_range", dims: &["leaf", "t", "bound"] };
+/// The content hash of each brick chunk (see `codec::content_hash`), seeded with `leaf * T + t`.
+const BRICK_HASH: Table = Table { name: "brick_hash", dims: &["leaf", "t"] };
+/// Every table, in the order `open` checks them.
+const TABLES: [&Table; 5] = [&NODES, &SPANS, &STATS, &PADDED_RANGE, &BRICK_HASH];
+const BRICKS: &str = "bricks";
+const BRICK_DIMS: [&str; 5] = ["leaf", "t", "z", "y", "x"];
+
+impl Table {
+    fn node(&self) -> String {
+        format!("/{}", self.name)
+    }
+
+    /// The table's one chunk, relative to the store.
+    fn chunk_file(&self, rank: usize) -> String {
+        format!("{}/c/{}", self.name, vec!["0"; rank].join("/"))
+    }
+}
 
 fn store_err(path: &Path, what: impl std::fmt::Display, err: impl std::fmt::Display) -> Error {
     Error::Store(format!("{}: {what}: {err}", path.display()))
@@ -51,14 +109,14 @@ fn open_fs(path: &Path) -> Result<Arc<FilesystemStore>> {
     FilesystemStore::new(path).map(Arc::new).map_err(|e| store_err(path, "cannot open the store", e))
 }
 
-/// The codec chain of every array: bytes (little endian) -> zstd level 3 -> crc32c.
-fn codecs() -> Vec<Arc<dyn zarrs::array::codec::api::BytesToBytesCodecTraits>> {
-    vec![Arc::new(zarrs::array::codec::ZstdCodec::new(3, false)), Arc::new(zarrs::array::codec::Crc32cCodec::new())]
-}
-
 /// Side of a brick chunk: the largest padded brick.
 fn chunk_side(brick: usize) -> usize {
     brick + GHOST_LO + GHOST_HI
+}
+
+/// The relative file of brick chunk (leaf, step).
+fn brick_file(leaf: usize, step: usize) -> String {
+    format!("{BRICKS}/c/{leaf}/{step}/0/0/0")
 }
 
 /// A row of the `nodes` table: id, parent, leaf index, then lo and hi per axis.
@@ -67,25 +125,34 @@ fn node_row(id: usize, n: &Node) -> [i64; 9] {
     [id as i64, n.parent as i64, n.leaf as i64, box_[0], box_[1], box_[2], box_[3], box_[4], box_[5]]
 }
 
-fn write_tables(path: &Path, fs: &Arc<FilesystemStore>, tree: &Tree) -> Result<()> {
-    let spans = tree.time.len();
+/// Writes every table; returns their content hashes by name, for the metadata.
+fn write_tables(
+    path: &Path,
+    fs: &Arc<FilesystemStore>,
+    tree: &Tree,
+    brick_hash: Vec<u64>,
+) -> Result<Map<String, Value>> {
+    let spans = tree.time.len() as u64;
     let nodes: Vec<i64> = tree.octree.nodes.iter().enumerate().flat_map(|(id, n)| node_row(id, n)).collect();
     let span_table: Vec<i64> = tree.time.spans().iter().flat_map(|s| [s.a as i64, s.b as i64]).collect();
     let stats: Vec<f64> =
         tree.stats.iter().flat_map(|s| [s.mean, s.spatial_error, s.temporal_error, s.min, s.max]).collect();
     let ranges: Vec<f32> = tree.padded_range.iter().flatten().copied().collect();
-    let n = tree.octree.nodes.len() as u64;
-    let leaves = tree.octree.leaves.len() as u64;
-    write_table(path, fs, "/nodes", vec![n, 9], nodes, &["node", "node_field"])?;
-    write_table(path, fs, "/spans", vec![spans as u64, 2], span_table, &["span", "bound"])?;
-    write_table(path, fs, "/stats", vec![n, spans as u64, 5], stats, &["node", "span", "stat"])?;
-    write_table(path, fs, "/padded_range", vec![leaves, tree.steps as u64, 2], ranges, &["leaf", "t", "bound"])
+    let (n, leaves, steps) = (tree.octree.nodes.len() as u64, tree.octree.leaves.len() as u64, tree.steps as u64);
+    let mut hashes = Map::new();
+    let mut put = |table: &Table, hash: u64| hashes.insert(table.name.into(), codec::hash_text(hash).into());
+    put(&NODES, write_table(path, fs, &NODES, vec![n, 9], nodes)?);
+    put(&SPANS, write_table(path, fs, &SPANS, vec![spans, 2], span_table)?);
+    put(&STATS, write_table(path, fs, &STATS, vec![n, spans, 5], stats)?);
+    put(&PADDED_RANGE, write_table(path, fs, &PADDED_RANGE, vec![leaves, steps, 2], ranges)?);
+    put(&BRICK_HASH, write_table(path, fs, &BRICK_HASH, vec![leaves, steps], brick_hash)?);
+    Ok(hashes)
 }
 
-/// Element types of the tables, each with a fill value that no table holds (a chunk equal to
-/// the fill value everywhere would not be written).
+/// Element types of the arrays, each with a fill value that no table holds in full (every
+/// chunk is written all the same).
 trait TableElement:
-    zarrs::array::Element + Copy + Send + Sync + Into<zarrs::array::builder::ArrayBuilderFillValue> + 'static
+    zarrs::array::Element + LittleEndian + Copy + Send + Sync + Into<zarrs::array::builder::ArrayBuilderFillValue> + 'static
 {
     const FILL: Self;
     fn data_type() -> zarrs::array::DataType;
@@ -94,6 +161,12 @@ impl TableElement for i64 {
     const FILL: i64 = i64::MIN;
     fn data_type() -> zarrs::array::DataType {
         data_type::int64()
+    }
+}
+impl TableElement for u64 {
+    const FILL: u64 = 0;
+    fn data_type() -> zarrs::array::DataType {
+        data_type::uint64()
     }
 }
 impl TableElement for f64 {
@@ -109,33 +182,63 @@ impl TableElement for f32 {
     }
 }
 
-/// A small array stored as one checksummed chunk.
+/// How every array of a store is made: element type, shape, chunk shape, the codec chain and
+/// its dimension names. `open` compares each array's metadata with the one this makes.
+fn array_builder<T: TableElement>(shape: Vec<u64>, chunk: Vec<u64>, fill: T, dims: &[&str]) -> ArrayBuilder {
+    let mut builder = ArrayBuilder::new(shape, chunk, T::data_type(), fill);
+    builder.bytes_to_bytes_codecs(codec::codecs()).dimension_names(dims.to_vec().into());
+    builder
+}
+
+fn table_builder<T: TableElement>(table: &Table, shape: &[u64]) -> ArrayBuilder {
+    array_builder(shape.to_vec(), shape.iter().map(|&s| s.max(1)).collect(), T::FILL, table.dims)
+}
+
+fn bricks_builder(leaves: u64, steps: u64, side: u64) -> ArrayBuilder {
+    // NaN, a missing voxel. A brick missing everywhere equals the fill value; it is written
+    // all the same (`put`), so that an absent chunk always means a damaged store.
+    array_builder(vec![leaves, steps, side, side, side], vec![1, 1, side, side, side], f32::NAN, &BRICK_DIMS)
+}
+
+/// Writes a table as one checksummed chunk; returns its content hash.
 fn write_table<T: TableElement>(
     path: &Path,
     fs: &Arc<FilesystemStore>,
-    name: &str,
+    table: &Table,
     shape: Vec<u64>,
     values: Vec<T>,
-    dims: &[&str],
-) -> Result<()>
+) -> Result<u64>
 where
     Vec<T>: zarrs::array::IntoArrayBytes<'static>,
 {
-    let array =
-        ArrayBuilder::new(shape.clone(), shape.iter().map(|&s| s.max(1)).collect::<Vec<_>>(), T::data_type(), T::FILL)
-            .bytes_to_bytes_codecs(codecs())
-            .dimension_names(dims.to_vec().into())
-            .build(fs.clone(), name)
-            .map_err(|e| store_err(path, format!("cannot create {name}"), e))?;
+    let name = table.node();
+    let hash = codec::content_hash(&codec::to_le_bytes(&values), 0);
+    let array = table_builder::<T>(table, &shape)
+        .build(fs.clone(), &name)
+        .map_err(|e| store_err(path, format!("cannot create {name}"), e))?;
     array.store_metadata().map_err(|e| store_err(path, format!("cannot write {name} metadata"), e))?;
-    array.store_chunk(&vec![0; shape.len()], values).map_err(|e| store_err(path, format!("cannot write {name}"), e))
+    let options = CodecOptions::default().with_store_empty_chunks(true);
+    array
+        .store_chunk_opt(&vec![0; shape.len()], values, &options)
+        .map_err(|e| store_err(path, format!("cannot write {name}"), e))?;
+    Ok(hash)
+}
+
+/// What each brick chunk must decode to, as far as the store knows it.
+struct Expected {
+    /// Content hashes, `[leaf * T + t]`: from `brick_hash` once a store is opened, set by
+    /// `put` while it is built. None for a store written before they were recorded.
+    hashes: Option<Vec<AtomicU64>>,
+    /// The padded range of each brick (`Tree::padded_range`), None while a store is built.
+    ranges: Option<Vec<[f32; 2]>>,
 }
 
 /// The bricks of a store, one chunk per (leaf, step): read (`BrickSource`) and, while a build
 /// writes the store, written (`BrickSink`).
 pub struct StoreSource {
     path: PathBuf,
-    bricks: Array<FilesystemStore>,
+    /// The bricks array, while a build writes it.
+    bricks: Option<Array<FilesystemStore>>,
     grid: Grid,
     steps: usize,
     side: usize,
@@ -144,6 +247,7 @@ pub struct StoreSource {
     /// directory, whose bricks must not be mixed with this tree's statistics. None while the
     /// store is being written (it moves into place when done).
     identity: Option<(u64, u64)>,
+    expected: Expected,
 }
 
 fn identity(path: &Path) -> Option<(u64, u64)> {
@@ -159,19 +263,47 @@ fn identity(path: &Path) -> Option<(u64, u64)> {
     }
 }
 
+/// The smallest and largest finite values (NaN when there is none; the input has no Inf).
+fn finite_range(values: &[f32]) -> [f32; 2] {
+    let (mut lo, mut hi) = (f32::INFINITY, f32::NEG_INFINITY);
+    for &v in values {
+        // Comparisons are false for NaN, so missing voxels are passed over.
+        if v < lo {
+            lo = v;
+        }
+        if v > hi {
+            hi = v;
+        }
+    }
+    if lo <= hi {
+        [lo, hi]
+    } else {
+        [f32::NAN; 2]
+    }
+}
+
+fn same_range(a: [f32; 2], b: [f32; 2]) -> bool {
+    (0..2).all(|i| a[i] == b[i] || (a[i].is_nan() && b[i].is_nan()))
+}
+
+/// The little-endian bytes of a chunk of floats.
+fn float_bytes(values: &[f32]) -> std::borrow::Cow<'_, [u8]> {
+    if cfg!(target_endian = "little") {
+        std::borrow::Cow::Borrowed(bytemuck::cast_slice(values))
+    } else {
+        std::borrow::Cow::Owned(codec::to_le_bytes(values))
+    }
+}
+
 impl StoreSource {
     pub fn path(&self) -> &Path {
         &self.path
     }
 
-    fn check_identity(&self) -> Result<()> {
-        if self.identity.is_some() && identity(&self.path) != self.identity {
-            return Err(Error::Store(format!(
-                "{}: the store was replaced or removed since it was opened; open it again",
-                self.path.display()
-            )));
-        }
-        Ok(())
+    /// Whether the store has the content hashes of its bricks (stores written before they
+    /// were recorded have not).
+    pub fn has_brick_hashes(&self) -> bool {
+        self.expected.hashes.is_some()
     }
 
     fn check_step(&self, step: usize) -> Result<()> {
@@ -179,6 +311,29 @@ impl StoreSource {
             return Err(Error::StepOutOfRange { step: step as i64, steps: self.steps });
         }
         Ok(())
+    }
+
+    /// The content hashes the writer recorded, `[leaf * T + t]`.
+    fn recorded_hashes(&self) -> Vec<u64> {
+        self.expected.hashes.iter().flatten().map(|h| h.load(Ordering::Relaxed)).collect()
+    }
+
+    /// Reads the encoded chunk `file` (relative to the store), of at most `max` bytes, within
+    /// the time limit and only while the store is the one opened. `what` names it in errors.
+    fn read_chunk(&self, file: &str, max: u64, what: &dyn Fn() -> String) -> Result<Vec<u8>> {
+        let (root, full, opened) = (self.path.clone(), self.path.join(file), self.identity);
+        let read = file::timed(file::read_timeout(max), move || {
+            (opened.is_none() || identity(&root) == opened).then(|| file::read_bounded(&full, max))
+        });
+        let damaged = |e: file::ReadError| Error::Store(format!("{}: {} {e}", self.path.display(), what()));
+        match read {
+            Ok(Some(bytes)) => bytes.map_err(damaged),
+            Ok(None) => Err(Error::Store(format!(
+                "{}: the store was replaced or removed since it was opened; open it again",
+                self.path.display()
+            ))),
+            Err(e) => Err(damaged(e)),
+        }
     }
 }
 
@@ -190,19 +345,9 @@ fn create_bricks(
     steps: usize,
     side: usize,
 ) -> Result<Array<FilesystemStore>> {
-    let side = side as u64;
-    let bricks = ArrayBuilder::new(
-        vec![leaves as u64, steps as u64, side, side, side],
-        vec![1, 1, side, side, side],
-        data_type::float32(),
-        // NaN, a missing voxel. A brick missing everywhere equals the fill value; it is written
-        // all the same (`put`), so that an absent chunk always means a damaged store.
-        f32::NAN,
-    )
-    .bytes_to_bytes_codecs(codecs())
-    .dimension_names(["leaf", "t", "z", "y", "x"].into())
-    .build(fs.clone(), "/bricks")
-    .map_err(|e| store_err(path, "cannot create the bricks array", e))?;
+    let bricks = bricks_builder(leaves as u64, steps as u64, side as u64)
+        .build(fs.clone(), &format!("/{BRICKS}"))
+        .map_err(|e| store_err(path, "cannot create the bricks array", e))?;
     bricks.store_metadata().map_err(|e| store_err(path, "cannot write the bricks metadata", e))?;
     Ok(bricks)
 }
@@ -220,22 +365,39 @@ impl BrickSource for StoreSource {
         &self.layout
     }
 
+    /// Reads, checks and returns the padded brick of (leaf, step), with the bytes read. The
+    /// chunk must be a regular file of at most the encoded size its brick can have, pass its
+    /// checksum, decode to exactly one chunk, have the content hash recorded for (leaf, step)
+    /// and the padded range recorded for it.
     fn brick(&self, leaf: usize, step: usize) -> Result<(Brick, usize)> {
         let (base, dims) = self.layout.leaf(leaf)?.padded();
         self.check_step(step)?;
-        let idx = [leaf as u64, step as u64, 0, 0, 0];
-        let key = format!("bricks/c/{leaf}/{step}/0/0/0");
-        let where_ = || format!("the brick of leaf {leaf} at step {step} (chunk {key})");
-        self.check_identity()?;
-        let chunk: Vec<f32> = self
-            .bricks
-            .retrieve_chunk_if_exists(&idx)
-            .map_err(|e| store_err(&self.path, format!("{} is corrupted", where_()), e))?
-            .ok_or_else(|| Error::Store(format!("{}: {} is missing", self.path.display(), where_())))?;
-        // The encoded size, from the file system: reading the chunk a second time to count it
-        // would double the I/O.
-        let bytes_read = std::fs::metadata(self.path.join(&key)).map(|m| m.len() as usize).unwrap_or(0);
+        let file = brick_file(leaf, step);
+        let what = || format!("the brick of leaf {leaf} at step {step} (chunk {file})");
+        let damaged = |problem: String| Error::Store(format!("{}: {} {problem}", self.path.display(), what()));
         let side = self.side;
+        let mut chunk = vec![0.0f32; side * side * side];
+        let encoded = self.read_chunk(&file, codec::max_encoded_len(chunk.len() * 4) as u64, &what)?;
+        codec::decode_into(&encoded, bytemuck::cast_slice_mut(&mut chunk))
+            .map_err(|e| damaged(format!("is corrupted: {e}")))?;
+        let place = (leaf * self.steps + step) as u64;
+        if let Some(hashes) = &self.expected.hashes {
+            let (found, recorded) = (
+                codec::content_hash(bytemuck::cast_slice(&chunk), place),
+                hashes[place as usize].load(Ordering::Relaxed),
+            );
+            if found != recorded {
+                return Err(damaged(format!(
+                    "is not the chunk written for it: its content hash is {}, the store recorded {} \
+                     (a chunk moved, copied or rewritten)",
+                    codec::hash_text(found),
+                    codec::hash_text(recorded)
+                )));
+            }
+        }
+        if cfg!(target_endian = "big") {
+            chunk.iter_mut().for_each(|v| *v = f32::from_bits(u32::from_le(v.to_bits())));
+        }
         let mut data = vec![0.0f32; dims.iter().product()];
         for k in 0..dims[2] {
             for j in 0..dims[1] {
@@ -244,14 +406,40 @@ impl BrickSource for StoreSource {
                 data[dst..dst + dims[0]].copy_from_slice(&chunk[src..src + dims[0]]);
             }
         }
-        Ok((Brick { data, base: base.map(|b| b as i32), dims }, bytes_read))
+        if let Some(ranges) = &self.expected.ranges {
+            let (found, recorded) = (finite_range(&data), ranges[place as usize]);
+            if !same_range(found, recorded) {
+                return Err(damaged(format!(
+                    "holds values from {} to {}, the store's padded_range table records {} to {}",
+                    found[0], found[1], recorded[0], recorded[1]
+                )));
+            }
+        }
+        if self.expected.hashes.is_none() && !padding_is_zero(&chunk, side, dims) {
+            return Err(damaged("is not the chunk written for it: its padding is not zero".into()));
+        }
+        Ok((Brick { data, base: base.map(|b| b as i32), dims }, encoded.len()))
     }
 }
 
+/// Whether the entries of a chunk beyond its brick's padded extent `dims` are all zero, as the
+/// writer leaves them.
+fn padding_is_zero(chunk: &[f32], side: usize, dims: [usize; 3]) -> bool {
+    chunk.chunks_exact(side).enumerate().all(|(row, values)| {
+        let (k, j) = (row / side, row % side);
+        let from = if k < dims[2] && j < dims[1] { dims[0] } else { 0 };
+        values[from..].iter().all(|v| v.to_bits() == 0)
+    })
+}
+
 impl BrickSink for StoreSource {
-    /// Writes the brick into its chunk, the padded extent first and zeros after it.
+    /// Writes the brick into its chunk, the padded extent first and zeros after it, and
+    /// records its content hash.
     fn put(&self, leaf: usize, step: usize, brick: Brick) -> Result<()> {
         self.check_step(step)?;
+        let Some(bricks) = &self.bricks else {
+            return Err(Error::Store(format!("{}: an opened store is not written", self.path.display())));
+        };
         let side = self.side;
         let mut chunk = vec![0.0f32; side * side * side];
         let [px, py, pz] = brick.dims;
@@ -262,16 +450,28 @@ impl BrickSink for StoreSource {
                 chunk[dst..dst + px].copy_from_slice(&brick.data[src..src + px]);
             }
         }
+        let place = leaf * self.steps + step;
+        if let Some(slot) = self.expected.hashes.as_ref().and_then(|h| h.get(place)) {
+            slot.store(codec::content_hash(&float_bytes(&chunk), place as u64), Ordering::Relaxed);
+        }
         let options = CodecOptions::default().with_store_empty_chunks(true);
-        self.bricks
+        bricks
             .store_chunk_opt(&[leaf as u64, step as u64, 0, 0, 0], chunk, &options)
             .map_err(|e| store_err(&self.path, format!("cannot write the brick of leaf {leaf} at step {step}"), e))
     }
 }
 
-/// Writes the root group's `tspvol` attribute, `complete: true` among it: the last write of a
-/// build. `attributes` (a JSON object) are merged in; the format's own fields win.
-fn write_metadata(path: &Path, fs: &Arc<FilesystemStore>, tree: &Tree, attributes: Value) -> Result<()> {
+/// Writes the root group's `tspvol` attribute, `complete: true` and the tables' `hashes` among
+/// it: the last write of a build. `attributes` (a JSON object) are merged in; the format's own
+/// fields win.
+fn write_metadata(
+    path: &Path,
+    fs: &Arc<FilesystemStore>,
+    tree: &Tree,
+    attributes: Value,
+    mut hashes: Map<String, Value>,
+) -> Result<()> {
+    hashes.insert("algorithm".into(), codec::HASH_NAME.into());
     let mut meta = json!({
         "format": FORMAT,
         "format_version": FORMAT_VERSION,
@@ -292,6 +492,10 @@ fn write_metadata(path: &Path, fs: &Arc<FilesystemStore>, tree: &Tree, attribute
     if let Some(m) = meta.as_object_mut() {
         m.insert("complete".into(), Value::Bool(true));
     }
+    hashes.insert("metadata".into(), codec::hash_text(metadata_hash(&meta)).into());
+    if let Some(m) = meta.as_object_mut() {
+        m.insert("hashes".into(), Value::Object(hashes));
+    }
     let mut group = zarrs::group::GroupBuilder::new()
         .build(fs.clone(), "/")
         .map_err(|e| store_err(path, "cannot create the root group", e))?;
@@ -299,22 +503,50 @@ fn write_metadata(path: &Path, fs: &Arc<FilesystemStore>, tree: &Tree, attribute
     group.store_metadata().map_err(|e| store_err(path, "cannot write the store metadata", e))
 }
 
-fn read_table<T: TableElement>(path: &Path, fs: &Arc<FilesystemStore>, name: &str, shape: &[u64]) -> Result<Vec<T>>
-where
-    Vec<T>: zarrs::array::FromArrayBytes,
-{
-    let array = Array::open(fs.clone(), name).map_err(|e| store_err(path, format!("cannot open {name}"), e))?;
-    if array.shape() != shape {
-        return Err(Error::Store(format!(
-            "{}: {name} has shape {:?}, the metadata implies {shape:?}",
-            path.display(),
-            array.shape()
-        )));
+/// JSON text with the keys of every object sorted: the same for any order a file has them in.
+fn canonical(v: &Value, out: &mut String) {
+    match v {
+        Value::Object(map) => {
+            let mut keys: Vec<&String> = map.keys().collect();
+            keys.sort();
+            out.push('{');
+            for (i, k) in keys.into_iter().enumerate() {
+                if i > 0 {
+                    out.push(',');
+                }
+                out.push_str(&Value::String(k.clone()).to_string());
+                out.push(':');
+                canonical(&map[k], out);
+            }
+            out.push('}');
+        }
+        Value::Array(items) => {
+            out.push('[');
+            for (i, item) in items.iter().enumerate() {
+                if i > 0 {
+                    out.push(',');
+                }
+                canonical(item, out);
+            }
+            out.push(']');
+        }
+        scalar => out.push_str(&scalar.to_string()),
     }
-    array
-        .retrieve_chunk_if_exists::<Vec<T>>(&vec![0; shape.len()])
-        .map_err(|e| store_err(path, format!("{name} is corrupted"), e))?
-        .ok_or_else(|| Error::Store(format!("{}: {name} is missing its data", path.display())))
+}
+
+/// The content hash of the `tspvol` attribute without its `hashes` field: every field of the
+/// metadata (spacing and origin among them) is covered, so an edit of any is found.
+fn metadata_hash(meta: &Value) -> u64 {
+    let mut text = String::new();
+    match meta {
+        Value::Object(map) => {
+            let mut rest = map.clone();
+            rest.remove("hashes");
+            canonical(&Value::Object(rest), &mut text);
+        }
+        other => canonical(other, &mut text),
+    }
+    codec::content_hash(text.as_bytes(), 0)
 }
 
 fn field<'a>(meta: &'a Value, path: &Path, key: &str) -> Result<&'a Value> {
@@ -323,58 +555,208 @@ fn field<'a>(meta: &'a Value, path: &Path, key: &str) -> Result<&'a Value> {
 
 fn numbers<const N: usize>(meta: &Value, path: &Path, key: &str) -> Result<[f64; N]> {
     let v = field(meta, path, key)?;
-    let list = v.as_array().filter(|a| a.len() == N && a.iter().all(|x| x.is_number()));
+    let list = v.as_array().filter(|a| a.len() == N && a.iter().all(|x| x.as_f64().is_some()));
     let list =
         list.ok_or_else(|| Error::Store(format!("{}: metadata {key:?} must be {N} numbers, got {v}", path.display())))?;
-    Ok(std::array::from_fn(|i| list[i].as_f64().expect("checked numbers")))
+    Ok(std::array::from_fn(|i| list[i].as_f64().unwrap_or(f64::NAN)))
 }
 
-/// Opens a complete store: its tree and its bricks. The metadata and tables are checked
-/// against each other; bricks are checked (checksum) when read.
+/// The JSON of a metadata file of the store, read within its bound.
+fn read_json(path: &Path, file: &str, max: u64) -> Result<Value> {
+    let full = path.join(file);
+    let bytes = file::read(&full, max).map_err(|e| Error::Store(format!("{} {e}", full.display())))?;
+    serde_json::from_slice(&bytes).map_err(|e| Error::Store(format!("{} cannot be parsed: {e}", full.display())))
+}
+
+/// The fields of an array's metadata that decide what its chunks mean; the others (its
+/// attributes and dimension names) are descriptions.
+const ARRAY_FIELDS: [&str; 8] =
+    ["zarr_format", "node_type", "shape", "data_type", "chunk_grid", "chunk_key_encoding", "fill_value", "codecs"];
+
+/// Checks the metadata of array `name` against what this store's metadata implies
+/// (`expected`): any other shape, data type, chunk grid, fill value or codec (a big-endian
+/// `bytes` codec, say) is refused.
+fn check_array(path: &Path, name: &str, found: &Value, expected: &ArrayBuilder) -> Result<()> {
+    let file = path.join(name).join("zarr.json");
+    let expected: ArrayMetadataV3 =
+        expected.build_metadata().map_err(|e| store_err(path, format!("cannot describe {name}"), e))?;
+    let expected =
+        serde_json::to_value(&expected).map_err(|e| store_err(path, format!("cannot describe {name}"), e))?;
+    for key in ARRAY_FIELDS {
+        let (f, e) = (found.get(key).unwrap_or(&Value::Null), expected.get(key).unwrap_or(&Value::Null));
+        if f != e {
+            return Err(Error::Store(format!(
+                "{}: {key:?} is {f}; a tspvol store with this metadata has {e}",
+                file.display()
+            )));
+        }
+    }
+    if found.get("storage_transformers").and_then(Value::as_array).is_some_and(|t| !t.is_empty()) {
+        return Err(Error::Store(format!("{}: a tspvol store has no storage transformers", file.display())));
+    }
+    Ok(())
+}
+
+/// Reads table `table` of `shape`, checking its chunk's size, checksum and decoded size, and
+/// its content hash when the store recorded one.
+fn read_table<T: TableElement>(path: &Path, table: &Table, shape: &[u64], hash: Option<u64>) -> Result<Vec<T>> {
+    let file = path.join(table.chunk_file(shape.len()));
+    let decoded = shape.iter().product::<u64>() as usize * T::SIZE;
+    let encoded = file::read(&file, codec::max_encoded_len(decoded) as u64)
+        .map_err(|e| Error::Store(format!("{} {e}", file.display())))?;
+    let bytes =
+        codec::decode(&encoded, decoded).map_err(|e| Error::Store(format!("{} is corrupted: {e}", file.display())))?;
+    if let Some(recorded) = hash {
+        let found = codec::content_hash(&bytes, 0);
+        if found != recorded {
+            return Err(Error::Store(format!(
+                "{} was rewritten: its content hash is {}, zarr.json records {}",
+                file.display(),
+                codec::hash_text(found),
+                codec::hash_text(recorded)
+            )));
+        }
+    }
+    Ok(codec::from_le_bytes(&bytes))
+}
+
+/// The content hashes that the metadata records (`hashes`): of the metadata itself, then of
+/// each table in `TABLES` order. None for a store written before they were recorded.
+fn recorded_hashes(meta: &Value, path: &Path) -> Result<Option<(u64, Vec<u64>)>> {
+    let Some(hashes) = meta.get("hashes") else {
+        if std::fs::symlink_metadata(path.join(BRICK_HASH.name)).is_ok() {
+            return Err(Error::Store(format!(
+                "{}: zarr.json records no \"hashes\", but the store has a {} table: the metadata was edited",
+                path.display(),
+                BRICK_HASH.name
+            )));
+        }
+        return Ok(None);
+    };
+    let bad = |what: String| Error::Store(format!("{}: metadata \"hashes\" {what}", path.display()));
+    if hashes.get("algorithm").and_then(Value::as_str) != Some(codec::HASH_NAME) {
+        return Err(bad(format!("must name the algorithm {:?}", codec::HASH_NAME)));
+    }
+    let hash = |name: &str| {
+        let text = hashes.get(name).and_then(Value::as_str).unwrap_or("");
+        u64::from_str_radix(text, 16)
+            .ok()
+            .filter(|_| text.len() == 16 && text.bytes().all(|b| b.is_ascii_hexdigit()))
+            .ok_or_else(|| bad(format!("has no hash of {name} (16 hexadecimal digits)")))
+    };
+    let tables = TABLES.iter().map(|t| hash(t.name)).collect::<Result<Vec<u64>>>()?;
+    Ok(Some((hash("metadata")?, tables)))
+}
+
+/// A positive integer no larger than `max` from the metadata (JSON numbers such as 1e300 or
+/// 2.5 are refused, not rounded).
+fn count(v: &Value, max: u64) -> Option<usize> {
+    v.as_u64().filter(|&n| (1..=max).contains(&n)).map(|n| n as usize)
+}
+
+/// Opens a complete store: its tree and its bricks. Everything read is checked before it
+/// sizes an allocation or is used: the metadata against the format and the tree's limits, the
+/// arrays' metadata against what it implies, the tables against their hashes and each other;
+/// bricks are checked when read (`StoreSource::brick`).
 pub fn open(path: &Path) -> Result<(Tree, StoreSource, Value)> {
-    if !path.join("zarr.json").exists() {
-        if path.exists() {
+    if std::fs::symlink_metadata(path).is_err() {
+        return Err(Error::NotFound(format!("no tspvol store at {}", path.display())));
+    }
+    let root = match read_json(path, "zarr.json", MAX_GROUP_METADATA) {
+        Err(_) if std::fs::symlink_metadata(path.join("zarr.json")).is_err() => {
             return Err(Error::Store(format!(
                 "{}: not a complete tspvol store (no zarr.json: an interrupted build leaves none)",
                 path.display()
-            )));
+            )))
         }
-        return Err(Error::NotFound(format!("no tspvol store at {}", path.display())));
+        r => r?,
+    };
+    if root.get("zarr_format") != Some(&json!(3)) || root.get("node_type") != Some(&json!("group")) {
+        return Err(Error::Store(format!("{}: zarr.json is not the metadata of a Zarr v3 group", path.display())));
     }
-    let fs = open_fs(path)?;
-    let group = zarrs::group::Group::open(fs.clone(), "/").map_err(|e| store_err(path, "cannot read zarr.json", e))?;
-    let meta = group.attributes().get("tspvol").cloned().ok_or_else(|| {
+    let meta = root.get("attributes").and_then(|a| a.get("tspvol")).cloned().ok_or_else(|| {
         Error::Store(format!("{}: zarr.json has no \"tspvol\" attributes: not a tspvol store", path.display()))
     })?;
     if meta.get("format").and_then(Value::as_str) != Some(FORMAT) {
         return Err(Error::Store(format!("{}: metadata \"format\" is not {FORMAT:?}", path.display())));
     }
     let version = field(&meta, path, "format_version")?.as_u64().unwrap_or(0);
-    if version != FORMAT_VERSION {
+    if !READABLE_VERSIONS.contains(&version) {
         return Err(Error::Store(format!(
-            "{}: store format version {version}; this tspvol reads version {FORMAT_VERSION}",
-            path.display()
+            "{}: store format version {version}; this tspvol reads version {}",
+            path.display(),
+            FORMAT_VERSION
         )));
     }
     if meta.get("complete").and_then(Value::as_bool) != Some(true) {
         return Err(Error::Store(format!("{}: the store is not marked complete", path.display())));
     }
-    let shape = numbers::<4>(&meta, path, "shape")?;
-    if shape.iter().any(|&s| s < 1.0 || s.fract() != 0.0) {
-        return Err(Error::Store(format!("{}: metadata \"shape\" {shape:?} is not a shape", path.display())));
-    }
-    let (steps, dims) = (shape[0] as usize, [shape[3] as usize, shape[2] as usize, shape[1] as usize]);
+    let metadata_err = |e: Error| Error::Store(format!("{}: metadata: {e}", path.display()));
+    let shape = field(&meta, path, "shape")?;
+    let shape: Vec<usize> = shape
+        .as_array()
+        .filter(|s| s.len() == 4)
+        .and_then(|s| s.iter().map(|v| count(v, u32::MAX as u64)).collect::<Option<Vec<_>>>())
+        .ok_or_else(|| Error::Store(format!("{}: metadata \"shape\" {shape} is not a shape", path.display())))?;
+    let (steps, dims) = (shape[0], [shape[3], shape[2], shape[1]]);
     let grid = Grid::new(dims, numbers::<3>(&meta, path, "spacing")?, numbers::<3>(&meta, path, "origin")?)
-        .map_err(|e| Error::Store(format!("{}: metadata: {e}", path.display())))?;
-    let brick = field(&meta, path, "brick")?.as_u64().unwrap_or(0) as usize;
-    let metric = Metric::parse(field(&meta, path, "metric")?.as_str().unwrap_or(""))
-        .map_err(|e| Error::Store(format!("{}: metadata: {e}", path.display())))?;
+        .map_err(metadata_err)?;
+    let brick = count(field(&meta, path, "brick")?, 1 << 16).unwrap_or(0);
+    let metric = Metric::parse(field(&meta, path, "metric")?.as_str().unwrap_or("")).map_err(metadata_err)?;
     let range = numbers::<2>(&meta, path, "value_range")?;
-    let octree = Octree::build(dims, brick).map_err(|e| Error::Store(format!("{}: metadata: {e}", path.display())))?;
-    let time = TimeTree::new(steps);
-    let (n, s, leaves) = (octree.nodes.len() as u64, time.len() as u64, octree.leaves.len() as u64);
+    let hashes = recorded_hashes(&meta, path)?;
+    // The sizes the metadata gives, within the tree's limits, before anything of those sizes
+    // is allocated; then the arrays' own metadata must agree with them.
+    let size = TreeSize::check(dims, brick, steps).map_err(metadata_err)?;
+    let (leaves, spans, steps_u) = (size.leaves as u64, size.spans as u64, steps as u64);
+    let side = chunk_side(brick) as u64;
+    let nodes_meta = read_json(path, &format!("{}/zarr.json", NODES.name), MAX_ARRAY_METADATA)?;
+    let n = nodes_meta["shape"][0].as_u64().unwrap_or(0);
+    if !(leaves..=size.max_nodes as u64).contains(&n) {
+        return Err(Error::Store(format!(
+            "{}: nodes has {n} rows; the metadata's shape and brick give {leaves} leaves, so {leaves} to {} nodes",
+            path.join("nodes/zarr.json").display(),
+            size.max_nodes
+        )));
+    }
+    let shapes: [(&Table, Vec<u64>); 5] = [
+        (&NODES, vec![n, 9]),
+        (&SPANS, vec![spans, 2]),
+        (&STATS, vec![n, spans, 5]),
+        (&PADDED_RANGE, vec![leaves, steps_u, 2]),
+        (&BRICK_HASH, vec![leaves, steps_u]),
+    ];
+    for (table, shape) in &shapes {
+        if table.name == BRICK_HASH.name && hashes.is_none() {
+            continue;
+        }
+        let found = if table.name == NODES.name {
+            nodes_meta.clone()
+        } else {
+            read_json(path, &format!("{}/zarr.json", table.name), MAX_ARRAY_METADATA)?
+        };
+        let builder = match table.name {
+            "nodes" | "spans" => table_builder::<i64>(table, shape),
+            "stats" => table_builder::<f64>(table, shape),
+            "padded_range" => table_builder::<f32>(table, shape),
+            _ => table_builder::<u64>(table, shape),
+        };
+        check_array(path, table.name, &found, &builder)?;
+    }
+    let bricks_meta = read_json(path, &format!("{BRICKS}/zarr.json"), MAX_ARRAY_METADATA)?;
+    check_array(path, BRICKS, &bricks_meta, &bricks_builder(leaves, steps_u, side))?;
 
-    let nodes: Vec<i64> = read_table(path, &fs, "/nodes", &[n, 9])?;
+    let octree = Octree::build(dims, brick).map_err(metadata_err)?;
+    if octree.nodes.len() as u64 != n {
+        return Err(Error::Store(format!(
+            "{}: nodes has {n} rows, the grid and brick in the metadata give {} nodes",
+            path.join("nodes/zarr.json").display(),
+            octree.nodes.len()
+        )));
+    }
+    let time = TimeTree::new(steps);
+    let hash = |i: usize| hashes.as_ref().map(|h| h.1[i]);
+    let nodes: Vec<i64> = read_table(path, &NODES, &shapes[0].1, hash(0))?;
     for (id, node) in octree.nodes.iter().enumerate() {
         let row = &nodes[id * 9..id * 9 + 9];
         let want = node_row(id, node);
@@ -385,28 +767,22 @@ pub fn open(path: &Path) -> Result<(Tree, StoreSource, Value)> {
             )));
         }
     }
-    let spans: Vec<i64> = read_table(path, &fs, "/spans", &[s, 2])?;
+    let span_rows: Vec<i64> = read_table(path, &SPANS, &shapes[1].1, hash(1))?;
     for (i, span) in time.spans().iter().enumerate() {
-        if spans[2 * i..2 * i + 2] != [span.a as i64, span.b as i64] {
+        if span_rows[2 * i..2 * i + 2] != [span.a as i64, span.b as i64] {
             return Err(Error::Store(format!("{}: spans row {i} does not match {steps} steps", path.display())));
         }
     }
-    let stats: Vec<f64> = read_table(path, &fs, "/stats", &[n, s, 5])?;
-    let ranges: Vec<f32> = read_table(path, &fs, "/padded_range", &[leaves, steps as u64, 2])?;
-    let bricks = Array::open(fs.clone(), "/bricks").map_err(|e| store_err(path, "cannot open bricks", e))?;
-    let side = chunk_side(brick) as u64;
-    if bricks.shape() != [leaves, steps as u64, side, side, side] {
-        return Err(Error::Store(format!(
-            "{}: bricks has shape {:?}, the metadata implies {:?}",
-            path.display(),
-            bricks.shape(),
-            [leaves, steps as u64, side, side, side]
-        )));
-    }
+    let stats: Vec<f64> = read_table(path, &STATS, &shapes[2].1, hash(2))?;
+    let ranges: Vec<f32> = read_table(path, &PADDED_RANGE, &shapes[3].1, hash(3))?;
+    let brick_hash: Option<Vec<u64>> =
+        hashes.as_ref().map(|_| read_table(path, &BRICK_HASH, &shapes[4].1, hash(4))).transpose()?;
     // The root's statistics over the whole series hold the series' range: metadata edited
     // apart from the tables would change every `range` error and colour silently.
     let root = &stats[..5];
-    if [root[3] as f32, root[4] as f32] != [range[0] as f32, range[1] as f32] {
+    if [root[3] as f32, root[4] as f32] != [range[0] as f32, range[1] as f32]
+        && !(range.iter().chain(&root[3..5]).all(|v| v.is_nan()))
+    {
         return Err(Error::Store(format!(
             "{}: metadata \"value_range\" {:?} disagrees with the statistics of the whole series ({}, {})",
             path.display(),
@@ -415,6 +791,41 @@ pub fn open(path: &Path) -> Result<(Tree, StoreSource, Value)> {
             root[4]
         )));
     }
+    let stats: Vec<SpanStats> = stats
+        .chunks_exact(5)
+        .map(|c| SpanStats { mean: c[0], spatial_error: c[1], temporal_error: c[2], min: c[3], max: c[4] })
+        .collect();
+    let padded_range: Vec<[f32; 2]> = ranges.chunks_exact(2).map(|c| [c[0], c[1]]).collect();
+    // A brick's padded range holds its own voxels' range (the leaf's statistics over [t, t]).
+    for (leaf, &id) in octree.leaves.iter().enumerate() {
+        for t in 0..steps {
+            let own = stats[id as usize * time.len() + time.leaf_of(t)];
+            let [lo, hi] = padded_range[leaf * steps + t];
+            if !own.min.is_nan() && !(lo as f64 <= own.min && hi as f64 >= own.max) {
+                return Err(Error::Store(format!(
+                    "{}: padded_range of leaf {leaf} at step {t} is [{lo}, {hi}], which does not hold the leaf's \
+                     own values [{}, {}] (stats)",
+                    path.join(PADDED_RANGE.chunk_file(3)).display(),
+                    own.min,
+                    own.max
+                )));
+            }
+        }
+    }
+    // Last, so that the checks above name what an edit broke when they can: any other edit of
+    // the metadata (spacing, origin, times, ...) is found here.
+    if let Some((recorded, _)) = &hashes {
+        let found = metadata_hash(&meta);
+        if found != *recorded {
+            return Err(Error::Store(format!(
+                "{}: the \"tspvol\" metadata was edited after the store was built: its content hash is {}, \
+                 \"hashes\" records {}",
+                path.join("zarr.json").display(),
+                codec::hash_text(found),
+                codec::hash_text(*recorded)
+            )));
+        }
+    }
     let tree = Tree {
         grid: grid.clone(),
         steps,
@@ -422,22 +833,23 @@ pub fn open(path: &Path) -> Result<(Tree, StoreSource, Value)> {
         metric,
         octree,
         time,
-        stats: stats
-            .chunks_exact(5)
-            .map(|c| SpanStats { mean: c[0], spatial_error: c[1], temporal_error: c[2], min: c[3], max: c[4] })
-            .collect(),
-        padded_range: ranges.chunks_exact(2).map(|c| [c[0], c[1]]).collect(),
+        stats,
+        padded_range: padded_range.clone(),
         value_range: [range[0] as f32, range[1] as f32],
     };
     let layout = tree.octree.layout();
     let source = StoreSource {
         path: path.to_path_buf(),
-        bricks,
+        bricks: None,
         grid,
         steps,
         side: side as usize,
         layout,
         identity: identity(path),
+        expected: Expected {
+            hashes: brick_hash.map(|h| h.into_iter().map(AtomicU64::new).collect()),
+            ranges: Some(padded_range),
+        },
     };
     Ok((tree, source, meta))
 }

@@ -11,7 +11,7 @@ use serde_json::Value;
 use zarrs::filesystem::FilesystemStore;
 
 use super::lifecycle::Staging;
-use super::{chunk_side, create_bricks, open, open_fs, store_err, write_metadata, write_tables, StoreSource};
+use super::{chunk_side, create_bricks, open, open_fs, store_err, write_metadata, write_tables, Expected, StoreSource};
 use crate::error::{Error, Result};
 use crate::tsp::build::{BuildOptions, Builder, Progress};
 use crate::tsp::Tree;
@@ -47,7 +47,20 @@ impl StoreWriter {
         let side = chunk_side(options.brick);
         let layout = builder.layout().clone();
         let array = create_bricks(dir, &fs, layout.len(), steps, side)?;
-        let bricks = StoreSource { path: dir.to_path_buf(), bricks: array, grid, steps, side, layout, identity: None };
+        // The content hash of each brick is recorded as it is written; the statistics pass
+        // reads every brick back and checks it against that.
+        let expected =
+            Expected { hashes: Some((0..layout.len() * steps).map(|_| Default::default()).collect()), ranges: None };
+        let bricks = StoreSource {
+            path: dir.to_path_buf(),
+            bricks: Some(array),
+            grid,
+            steps,
+            side,
+            layout,
+            identity: None,
+            expected,
+        };
         let writers = rayon::ThreadPoolBuilder::new()
             .num_threads(WRITER_THREADS.max(rayon::current_num_threads()))
             .thread_name(|i| format!("tspvol-store-writer-{i}"))
@@ -74,11 +87,11 @@ impl StoreWriter {
         let StoreWriter { staging, fs, builder, bricks, writers, started } = self;
         drop(writers);
         let tree = builder.finish(&bricks, progress)?;
-        write_tables(staging.partial(), &fs, &tree)?;
+        let hashes = write_tables(staging.partial(), &fs, &tree, bricks.recorded_hashes())?;
         if let Value::Object(map) = &mut attributes {
             map.insert("build_seconds".into(), Value::from(started.elapsed().as_secs_f64()));
         }
-        write_metadata(staging.partial(), &fs, &tree, attributes)?;
+        write_metadata(staging.partial(), &fs, &tree, attributes, hashes)?;
         let target = staging.commit()?;
         open(&target)
     }

@@ -21,6 +21,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 
 use rayon::prelude::*;
 
+use super::octree::TreeSize;
 use super::{Metric, Octree, SpanStats, TimeTree, Tree};
 use crate::brick::{Brick, BrickSink, BrickSource, Layout, MemoryBricks};
 use crate::error::{Error, Result};
@@ -62,6 +63,8 @@ impl Builder {
         if steps == 0 {
             return Err(Error::Shape("the series has no time steps (T = 0)".into()));
         }
+        // Before anything of the tree's size is allocated.
+        TreeSize::check(grid.dims, options.brick, steps)?;
         let octree = Octree::build(grid.dims, options.brick)?;
         let layout = octree.layout();
         Ok(Builder {
@@ -144,8 +147,25 @@ pub struct MemoryWriter {
 }
 
 impl MemoryWriter {
+    /// Refuses, before holding anything, a series whose padded bricks would not fit in this
+    /// machine's memory: such a series is built into a store.
     pub fn new(grid: Grid, steps: usize, options: BuildOptions) -> Result<MemoryWriter> {
         let builder = Builder::new(grid.clone(), steps, options)?;
+        let per_step: usize = builder.layout().leaves.iter().map(|l| l.padded().1.iter().product::<usize>()).sum();
+        let bytes = (per_step as u128) * (steps as u128) * 4;
+        if let Some(memory) = physical_memory() {
+            if bytes > memory as u128 {
+                return Err(Error::parameter(
+                    "path",
+                    format!(
+                        "a tree in memory would hold {:.1} GB of padded bricks, more than this machine's {:.1} GB; \
+                         give a path to build a store",
+                        bytes as f64 / 1e9,
+                        memory as f64 / 1e9
+                    ),
+                ));
+            }
+        }
         let bricks = MemoryBricks::new(grid, steps, builder.layout().clone())?;
         Ok(MemoryWriter { builder, bricks })
     }
@@ -161,6 +181,20 @@ impl MemoryWriter {
     pub fn finish(self, progress: Progress) -> Result<(Tree, MemoryBricks)> {
         let tree = self.builder.finish(&self.bricks, progress)?;
         Ok((tree, self.bricks))
+    }
+}
+
+/// Bytes of physical memory, where the system tells.
+fn physical_memory() -> Option<u64> {
+    #[cfg(unix)]
+    {
+        // SAFETY: sysconf reads system constants; it touches no memory of ours.
+        let (pages, size) = unsafe { (libc::sysconf(libc::_SC_PHYS_PAGES), libc::sysconf(libc::_SC_PAGESIZE)) };
+        (pages > 0 && size > 0).then(|| pages as u64 * size as u64)
+    }
+    #[cfg(not(unix))]
+    {
+        None
     }
 }
 

@@ -54,9 +54,64 @@ pub fn check_brick(brick: usize) -> Result<()> {
 }
 
 /// Leaf bricks of side `brick` over a grid of `dims` voxels: the lattice cells of that side
-/// that the grid meets (the octree's leaves, docs/design.md).
+/// that the grid meets (the octree's leaves, docs/design.md); `usize::MAX` when the count
+/// does not fit.
 pub fn leaf_count(dims: [usize; 3], brick: usize) -> usize {
-    dims.iter().map(|&n| n.div_ceil(brick)).product()
+    dims.iter().try_fold(1usize, |n, &d| n.checked_mul(d.div_ceil(brick.max(1)))).unwrap_or(usize::MAX)
+}
+
+/// The most leaves a tree may have, which bounds what a grid size alone (from a caller or
+/// from a store's metadata) makes the core allocate for the octree and the layout before any
+/// voxel is read: a few GB at most. An 8192^3 grid in bricks of 32 has this many leaves.
+pub const MAX_LEAVES: usize = 1 << 24;
+/// The most steps a series may have (span bounds are 32-bit; the time tree has 2T - 1 spans).
+pub const MAX_STEPS: usize = 1 << 20;
+/// The most (node, span) statistics a tree may hold, counting the nodes at their upper bound
+/// (2 leaves - 1): 40 bytes each in memory and on disk, so at most about 10 GB of tables. A
+/// 1024^3 grid in bricks of 32 over 1000 steps needs 131 million; 2048^3 over 250 steps, 261
+/// million.
+pub const MAX_STATS: usize = 1 << 28;
+
+/// The sizes of the tree of a series of `steps` steps over `dims` voxels (x, y, z) in bricks
+/// of `brick`, checked against the limits above before anything of that size is allocated.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct TreeSize {
+    pub leaves: usize,
+    pub steps: usize,
+    /// Time spans, 2T - 1.
+    pub spans: usize,
+    /// The most octree nodes the leaves can need (each inner node has at least two children).
+    pub max_nodes: usize,
+}
+
+impl TreeSize {
+    pub fn check(dims: [usize; 3], brick: usize, steps: usize) -> Result<TreeSize> {
+        check_brick(brick)?;
+        let leaves = leaf_count(dims, brick);
+        if leaves > MAX_LEAVES {
+            let count = if leaves == usize::MAX {
+                "more leaves than can be counted".to_string()
+            } else {
+                format!("{leaves} leaves")
+            };
+            return Err(Error::Shape(format!(
+                "a grid of (nz, ny, nx) = ({}, {}, {}) in bricks of {brick} has {count}; a tree may have at most \
+                 {MAX_LEAVES} (a larger brick gives fewer)",
+                dims[2], dims[1], dims[0]
+            )));
+        }
+        if !(1..=MAX_STEPS).contains(&steps) {
+            return Err(Error::Shape(format!("a series must have 1 to {MAX_STEPS} steps, got {steps}")));
+        }
+        let (spans, max_nodes) = (2 * steps - 1, 2 * leaves - 1);
+        if max_nodes.saturating_mul(spans) > MAX_STATS {
+            return Err(Error::Shape(format!(
+                "{leaves} leaves over {steps} steps need up to {max_nodes} x {spans} statistics, more than the \
+                 {MAX_STATS} a tree may hold (a larger brick, or fewer steps per store)"
+            )));
+        }
+        Ok(TreeSize { leaves, steps, spans, max_nodes })
+    }
 }
 
 /// DESIGN.md's default brick: the largest power of two from 8 to 32 that gives at least 64
@@ -67,9 +122,12 @@ pub fn default_brick(dims: [usize; 3]) -> usize {
 }
 
 impl Octree {
+    /// The octree of a grid of `dims` voxels in bricks of `brick`; a grid of more than
+    /// `MAX_LEAVES` bricks is refused before anything is allocated.
     pub fn build(dims: [usize; 3], brick: usize) -> Result<Octree> {
-        check_brick(brick)?;
-        let mut nodes = vec![Node {
+        let leaf_total = TreeSize::check(dims, brick, 1)?.leaves;
+        let mut nodes = Vec::with_capacity(2 * leaf_total - 1);
+        nodes.push(Node {
             lo: [0; 3],
             hi: dims,
             parent: -1,
@@ -78,8 +136,8 @@ impl Octree {
             split: [None; 3],
             leaf: -1,
             depth: 0,
-        }];
-        let mut leaves = Vec::new();
+        });
+        let mut leaves = Vec::with_capacity(leaf_total);
         let mut next = 0;
         while next < nodes.len() {
             let id = next;

@@ -7,6 +7,10 @@ use crate::error::{Error, Result};
 /// The smallest voxel spacing, and the largest world coordinate or extent, a grid may have.
 pub const MIN_SPACING: f64 = 1e-30;
 pub const MAX_EXTENT: f64 = 1e30;
+/// The most voxels a grid may have (a 32768^3 grid), so that voxel and byte counts of a step
+/// never overflow; a tree's own limit (`tsp::octree::MAX_LEAVES`) is reached before it with
+/// bricks smaller than 128.
+pub const MAX_VOXELS: usize = 1 << 45;
 
 #[derive(Clone, Debug, PartialEq)]
 pub struct Grid {
@@ -28,6 +32,12 @@ impl Grid {
         }
         if dims.iter().any(|&n| n > i32::MAX as usize / 4) {
             return Err(Error::Shape("the grid is too large along one axis".into()));
+        }
+        if dims.iter().try_fold(1usize, |n, &d| n.checked_mul(d)).map_or(true, |n| n > MAX_VOXELS) {
+            return Err(Error::Shape(format!(
+                "the grid (nz, ny, nx) = ({}, {}, {}) has more than {MAX_VOXELS} voxels",
+                dims[2], dims[1], dims[0]
+            )));
         }
         // Bounded so that every world length the camera and the ray set-up compute (squared
         // diagonals included) is a finite, normal f64.

@@ -23,7 +23,7 @@ use rayon::prelude::*;
 
 use super::octree::TreeSize;
 use super::{Metric, Octree, SpanStats, TimeTree, Tree};
-use crate::brick::{Brick, BrickSink, BrickSource, Layout, MemoryBricks};
+use crate::brick::{Brick, BrickSink, BrickSource, Layout, MemoryBricks, GHOST_HI, GHOST_LO};
 use crate::error::{Error, Result};
 use crate::stats::Moments;
 use crate::volume::series::scan_values;
@@ -150,9 +150,16 @@ impl MemoryWriter {
     /// Refuses, before holding anything, a series whose padded bricks would not fit in this
     /// machine's memory: such a series is built into a store.
     pub fn new(grid: Grid, steps: usize, options: BuildOptions) -> Result<MemoryWriter> {
-        let builder = Builder::new(grid.clone(), steps, options)?;
-        let per_step: usize = builder.layout().leaves.iter().map(|l| l.padded().1.iter().product::<usize>()).sum();
-        let bytes = (per_step as u128) * (steps as u128) * 4;
+        super::octree::check_brick(options.brick)?;
+        // The leaves tile the grid on a lattice, so the padded voxels of a step are the product
+        // over the axes of (n + ghosts per brick x bricks along the axis): known before the
+        // octree is built.
+        let per_step: u128 = grid
+            .dims
+            .iter()
+            .map(|&n| (n + (GHOST_LO + GHOST_HI) * n.div_ceil(options.brick)) as u128)
+            .product();
+        let bytes = per_step * (steps as u128) * 4;
         if let Some(memory) = physical_memory() {
             if bytes > memory as u128 {
                 return Err(Error::parameter(
@@ -166,6 +173,7 @@ impl MemoryWriter {
                 ));
             }
         }
+        let builder = Builder::new(grid.clone(), steps, options)?;
         let bricks = MemoryBricks::new(grid, steps, builder.layout().clone())?;
         Ok(MemoryWriter { builder, bricks })
     }

@@ -8,7 +8,7 @@ BIN := $(VENV)/bin
 export PATH := $(CURDIR)/$(BIN):$(HOME)/.cargo/bin:$(PATH)
 export VIRTUAL_ENV := $(CURDIR)/$(VENV)
 
-.PHONY: help python-floor venv venv-test build demo test test-rust test-python bench clean
+.PHONY: help python-floor venv venv-test build demo test test-rust test-python fuzz bench clean
 
 help: ## List the targets
 	@grep -E '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*## "}; {printf "  %-12s %s\n", $$1, $$2}'
@@ -68,6 +68,15 @@ test-python: build venv-test browser ## Run the Python tests
 	$(BIN)/python -m pytest -q tests
 
 test: python-floor venv-test test-rust test-python ## Install, build and pass every test (Rust and Python)
+
+# FUZZ_CASES cases per target, FUZZ_SECONDS at most per Rust target (proptest: metadata fields
+# and bytes, chunks), then the store-corruption fuzzer of the Python tests with FUZZ_CASES cases.
+FUZZ_CASES ?= 5000
+FUZZ_SECONDS ?= 120
+fuzz: build venv-test ## Fuzz the store for longer than the tests do (FUZZ_CASES, FUZZ_SECONDS)
+	TSPVOL_FUZZ_CASES=$(FUZZ_CASES) TSPVOL_FUZZ_SECONDS=$(FUZZ_SECONDS) cargo test --release -p tspvol-core -q --test fuzz_store -- --nocapture --test-threads 1
+	PROPTEST_CASES=$(FUZZ_CASES) cargo test --release -p tspvol-core -q --lib arbitrary_chunks
+	TSPVOL_FUZZ_CASES=$(FUZZ_CASES) $(BIN)/python -m pytest -q -s tests/test_store_integrity.py -k damaged
 
 bench: build venv-test ## Run the benchmarks and rewrite BENCHMARKS.md (with peers and simulation data when installed)
 	$(BIN)/python benchmarks/run.py

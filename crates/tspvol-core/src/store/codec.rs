@@ -167,6 +167,26 @@ mod tests {
         assert!(decode(&frame, 4096).is_err());
     }
 
+    proptest::proptest! {
+        /// Arbitrary bytes, with or without a valid checksum, never panic the decoder, and
+        /// what decodes has exactly the asked size.
+        #[test]
+        fn arbitrary_chunks_decode_exactly_or_fail(mut bytes in proptest::collection::vec(proptest::arbitrary::any::<u8>(), 0..4096),
+                                                   len in 0usize..70_000, crc in proptest::arbitrary::any::<bool>(),
+                                                   frame in proptest::arbitrary::any::<bool>()) {
+            if frame {
+                bytes = zstd::bulk::compress(&bytes, 1).unwrap();
+            }
+            if crc {
+                let c = crc32c::crc32c(&bytes);
+                bytes.extend_from_slice(&c.to_le_bytes());
+            }
+            if let Ok(out) = decode(&bytes, len) {
+                proptest::prop_assert_eq!(out.len(), len);
+            }
+        }
+    }
+
     #[test]
     fn the_content_hash_depends_on_the_place() {
         let bytes = to_le_bytes(&[1.0f32, 2.0, 3.0]);

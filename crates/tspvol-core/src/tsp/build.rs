@@ -154,11 +154,8 @@ impl MemoryWriter {
         // The leaves tile the grid on a lattice, so the padded voxels of a step are the product
         // over the axes of (n + ghosts per brick x bricks along the axis): known before the
         // octree is built.
-        let per_step: u128 = grid
-            .dims
-            .iter()
-            .map(|&n| (n + (GHOST_LO + GHOST_HI) * n.div_ceil(options.brick)) as u128)
-            .product();
+        let per_step: u128 =
+            grid.dims.iter().map(|&n| (n + (GHOST_LO + GHOST_HI) * n.div_ceil(options.brick)) as u128).product();
         let bytes = per_step * (steps as u128) * 4;
         if let Some(memory) = physical_memory() {
             if bytes > memory as u128 {

@@ -12,7 +12,9 @@ in ``docs/store.md``).
   killed builds leave beside the target is removed by the next build, unless their process
   still runs;
 * damage: a corrupted or missing brick chunk fails the frame that needs it (naming the leaf
-  and step) and no other; a truncated or edited store fails ``open`` naming what is wrong;
+  and step) and no other; a truncated or edited store (a metadata field, an array's data type
+  or endianness, an absurd shape) fails ``open`` naming what is wrong (more in
+  ``test_store_integrity.py`` and ``test_abuse.py``);
 * out of core: a renderer with a budget of a few bricks renders the same frames while its
   cache stays within the budget; bricks loaded and bytes read are what the selection
   implies (a DATA item over [a, b] reads step a's brick only, a MEAN item reads nothing).
@@ -657,7 +659,21 @@ DAMAGE = {
     "not tspvol": (_edit_meta("format", "other"), E.StoreError, ['"format"']),
     "no value_range": (_edit_meta("value_range", None), E.StoreError, ["value_range"]),
     "edited value_range": (_edit_meta("value_range", [0.5, 9.0]), E.StoreError, ["value_range", "disagrees"]),
+    "edited spacing": (_edit_meta("spacing", [1.0, 1.0, 2.0]), E.StoreError, ["zarr.json", "edited"]),
+    "hashes deleted": (_edit_meta("hashes", None), E.StoreError, ["hashes", "brick_hash"]),
+    "huge shape": (_edit_meta("shape", [2**21, 11, 13, 37]), E.StoreError, ["metadata", "steps"]),
+    "bricks big endian": (lambda p: _edit_array(p, "bricks", lambda m: m["codecs"][0].update(configuration={"endian": "big"})),
+                          E.StoreError, ["bricks/zarr.json", "codecs"]),
+    "stats as float32": (lambda p: _edit_array(p, "stats", lambda m: m.update(data_type="float32")),
+                         E.StoreError, ["stats/zarr.json", "data_type"]),
 }
+
+
+def _edit_array(path, name, edit):
+    f = os.path.join(path, name, "zarr.json")
+    meta = json.load(open(f))
+    edit(meta)
+    json.dump(meta, open(f, "w"))
 
 
 @pytest.mark.parametrize("case", list(DAMAGE))

@@ -44,11 +44,18 @@ def _rel(path, f):
     return os.path.relpath(f, path)
 
 
+def two_different_chunks(rng, path):
+    """Two brick chunks that hold different values (two that hold the same are the same brick)."""
+    files = brick_chunks(path)
+    while True:
+        a, b = rng.choice(len(files), 2, replace=False)
+        if open(files[a], "rb").read() != open(files[b], "rb").read():
+            return files[a], files[b]
+
+
 # ----------------------------------------------------------------------------- chunk files
 def swap_chunks(rng, path, other):
-    files = brick_chunks(path)
-    a, b = rng.choice(len(files), 2, replace=False)
-    fa, fb = files[a], files[b]
+    fa, fb = two_different_chunks(rng, path)
     tmp = fa + ".swap"
     os.rename(fa, tmp)
     os.rename(fb, fa)
@@ -57,10 +64,9 @@ def swap_chunks(rng, path, other):
 
 
 def copy_chunk(rng, path, other):
-    files = brick_chunks(path)
-    a, b = rng.choice(len(files), 2, replace=False)
-    shutil.copyfile(files[a], files[b])
-    return f"copy {_rel(path, files[a])} over {_rel(path, files[b])}"
+    fa, fb = two_different_chunks(rng, path)
+    shutil.copyfile(fa, fb)
+    return f"copy {_rel(path, fa)} over {_rel(path, fb)}"
 
 
 def chunk_from_other_store(rng, path, other):

@@ -116,10 +116,10 @@ def test_every_damaged_store_fails_with_a_typed_error_or_reads_exactly(pristine,
         seen[corrupt.__name__][1] += result == "refused" or result > 0
         shutil.rmtree(copy)
     print("\ncorruption fuzzer (cases, found):", json.dumps(seen))
-    # Damage that changes what a chunk or table holds is always found; edits of metadata
-    # fields may leave the meaning alone only where the field is not read (a codec's
-    # description, say), and then the frames were equal above.
-    for name in ["swap_chunks", "copy_chunk", "chunk_from_other_store", "truncate_chunk", "sparse_chunk",
+    # Damage that changes what a chunk or table holds is always found. Edits of an array's
+    # metadata may leave the meaning alone (its dimension names), and a file from the other
+    # store may be the same (its `nodes` and `spans` tables): then the reads were exact above.
+    for name in ["swap_chunks", "copy_chunk", "truncate_chunk", "sparse_chunk",
                  "delete_chunk", "flip_bytes", "fifo_chunk", "folder_chunk", "flip_endianness",
                  "rewrite_table", "fifo_metadata", "edit_store_metadata"]:
         cases, found = seen[name]

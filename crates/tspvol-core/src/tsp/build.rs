@@ -21,8 +21,9 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 
 use rayon::prelude::*;
 
+use super::octree::TreeSize;
 use super::{Metric, Octree, SpanStats, TimeTree, Tree};
-use crate::brick::{Brick, BrickSink, BrickSource, Layout, MemoryBricks};
+use crate::brick::{Brick, BrickSink, BrickSource, Layout, MemoryBricks, GHOST_HI, GHOST_LO};
 use crate::error::{Error, Result};
 use crate::stats::Moments;
 use crate::volume::series::scan_values;
@@ -62,6 +63,8 @@ impl Builder {
         if steps == 0 {
             return Err(Error::Shape("the series has no time steps (T = 0)".into()));
         }
+        // Before anything of the tree's size is allocated.
+        TreeSize::check(grid.dims, options.brick, steps)?;
         let octree = Octree::build(grid.dims, options.brick)?;
         let layout = octree.layout();
         Ok(Builder {
@@ -144,7 +147,29 @@ pub struct MemoryWriter {
 }
 
 impl MemoryWriter {
+    /// Refuses, before holding anything, a series whose padded bricks would not fit in this
+    /// machine's memory: such a series is built into a store.
     pub fn new(grid: Grid, steps: usize, options: BuildOptions) -> Result<MemoryWriter> {
+        super::octree::check_brick(options.brick)?;
+        // The leaves tile the grid on a lattice, so the padded voxels of a step are the product
+        // over the axes of (n + ghosts per brick x bricks along the axis): known before the
+        // octree is built.
+        let per_step: u128 =
+            grid.dims.iter().map(|&n| (n + (GHOST_LO + GHOST_HI) * n.div_ceil(options.brick)) as u128).product();
+        let bytes = per_step * (steps as u128) * 4;
+        if let Some(memory) = physical_memory() {
+            if bytes > memory as u128 {
+                return Err(Error::parameter(
+                    "path",
+                    format!(
+                        "a tree in memory would hold {:.1} GB of padded bricks, more than this machine's {:.1} GB; \
+                         give a path to build a store",
+                        bytes as f64 / 1e9,
+                        memory as f64 / 1e9
+                    ),
+                ));
+            }
+        }
         let builder = Builder::new(grid.clone(), steps, options)?;
         let bricks = MemoryBricks::new(grid, steps, builder.layout().clone())?;
         Ok(MemoryWriter { builder, bricks })
@@ -161,6 +186,20 @@ impl MemoryWriter {
     pub fn finish(self, progress: Progress) -> Result<(Tree, MemoryBricks)> {
         let tree = self.builder.finish(&self.bricks, progress)?;
         Ok((tree, self.bricks))
+    }
+}
+
+/// Bytes of physical memory, where the system tells.
+fn physical_memory() -> Option<u64> {
+    #[cfg(unix)]
+    {
+        // SAFETY: sysconf reads system constants; it touches no memory of ours.
+        let (pages, size) = unsafe { (libc::sysconf(libc::_SC_PHYS_PAGES), libc::sysconf(libc::_SC_PAGESIZE)) };
+        (pages > 0 && size > 0).then(|| pages as u64 * size as u64)
+    }
+    #[cfg(not(unix))]
+    {
+        None
     }
 }
 

@@ -1,4 +1,5 @@
-"""The ``tspvol`` command line: ``demo``, ``build``, ``info``, ``render``, ``animate`` and ``serve``.
+"""The ``tspvol`` command line: ``demo``, ``build``, ``info``, ``render``, ``animate``, ``serve`` and
+``verify``.
 
 Every error a user can cause (a bad option, an unknown data set, a step out of range, a bad
 transfer function) is a ``tspvol.errors`` error and ends as one line on stderr, ``error: ...``,

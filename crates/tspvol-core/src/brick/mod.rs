@@ -81,7 +81,16 @@ impl Layout {
     pub fn assemble(&self, brick: impl Fn(usize) -> Result<Brick> + Sync) -> Result<Vec<f32>> {
         let [nx, ny, nz] = self.dims;
         let plane = nx * ny;
-        let mut out = vec![0.0f32; plane * nz];
+        // A step may be larger than the memory at hand (a store can claim any grid that its
+        // tables agree with): a typed error, not an abort.
+        let mut out: Vec<f32> = Vec::new();
+        out.try_reserve_exact(plane * nz).map_err(|_| {
+            crate::Error::parameter(
+                "step",
+                format!("a step of {nx} x {ny} x {nz} voxels ({} MB) does not fit in memory", plane * nz * 4 / 1_000_000),
+            )
+        })?;
+        out.resize(plane * nz, 0.0);
         let slabs = self.z_slabs();
         let mut parts = Vec::with_capacity(slabs.len());
         let mut rest = out.as_mut_slice();

@@ -25,8 +25,15 @@ fn main() {
         unit: None,
     };
     let classifier = tf.classifier([lo, hi], 0.5).unwrap();
-    let march =
-        March { block, classifier: &classifier, shading: None, inv_spacing: [1.0; 3], dt: 0.5, termination: 0.999999 };
+    let march = March {
+        block,
+        classifier: &classifier,
+        shading: None,
+        inv_spacing: [1.0; 3],
+        dt: 0.5,
+        termination: 0.999999,
+        skip: None,
+    };
     let d = [0.3f32, 0.2, 0.93];
     let len = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
     let dir = d.map(|v| v / len);
@@ -46,7 +53,7 @@ fn main() {
                 });
                 let (k0, k1) = bounds.samples8(&rays, 0.5);
                 let mut acc = [[0.0f32; 4]; 8];
-                total += march.run8(&rays, k0, k1, &mut acc);
+                total += march.run8(&rays, k0, k1, &mut acc).samples;
                 sink += acc[3][0];
             }
         }

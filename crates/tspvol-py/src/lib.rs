@@ -501,6 +501,7 @@ fn frame_to_py<'py>(py: Python<'py>, frame: Frame) -> PyResult<(Bound<'py, PyAny
         ("bytes_read", s.bytes_read),
         ("cache_hits", s.cache_hits),
         ("samples", s.samples),
+        ("samples_skipped", s.samples_skipped),
         ("cache_bytes", s.cache_bytes),
     ] {
         d.set_item(k, v)?;

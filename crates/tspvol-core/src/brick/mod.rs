@@ -6,6 +6,7 @@
 //! octree makes the layout (`tsp::Octree::layout`).
 
 pub mod cache;
+pub mod macrocell;
 pub mod memory;
 
 pub use memory::{MemoryBricks, StepBricks};

@@ -10,7 +10,9 @@ use super::camera::Projection;
 use super::composite::PartialImage;
 use super::renderer::RenderSettings;
 use crate::brick::cache::{ByteLru, Weigh};
-use crate::brick::Brick;
+use crate::brick::macrocell::Macrocells;
+use crate::brick::{Brick, BrickSource};
+use crate::error::Result;
 use crate::tsp::Kind;
 
 impl RenderSettings {
@@ -44,6 +46,17 @@ impl RenderSettings {
     }
 }
 
+impl RenderSettings {
+    /// A hash of the opacity points, all that decides which samples are transparent.
+    pub(super) fn opacity_key(&self) -> u64 {
+        let mut h = DefaultHasher::new();
+        for p in self.transfer.opacity.iter().flatten() {
+            p.to_bits().hash(&mut h);
+        }
+        h.finish()
+    }
+}
+
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub(super) enum CacheKey {
     Brick {
@@ -61,17 +74,49 @@ pub(super) enum CacheKey {
 }
 
 pub(super) enum Cached {
-    Brick(Brick),
+    Brick(CachedBrick),
     Image(PartialImage),
+}
+
+/// A brick in the cache, with its macrocells (computed once, when it is read) and the
+/// macrocell distances of the last opacity function it was drawn with.
+pub(super) struct CachedBrick {
+    pub brick: Brick,
+    pub cells: Macrocells,
+    distances: Mutex<Option<(u64, Arc<[u8]>)>>,
+}
+
+impl CachedBrick {
+    /// `Macrocells::distances` for the opacity function whose hash is `opacity` (see
+    /// `RenderSettings::opacity_key`), remembered until another one asks.
+    pub fn distances(&self, opacity: u64, visible: impl Fn([f32; 2]) -> bool) -> Arc<[u8]> {
+        let mut memo = self.distances.lock().unwrap_or_else(|e| e.into_inner());
+        match memo.as_ref() {
+            Some((key, d)) if *key == opacity => d.clone(),
+            _ => {
+                let d: Arc<[u8]> = self.cells.distances(visible).into();
+                *memo = Some((opacity, d.clone()));
+                d
+            }
+        }
+    }
 }
 
 impl Weigh for Cached {
     fn bytes(&self) -> usize {
         match self {
-            Cached::Brick(b) => b.bytes(),
+            // The distances take a byte a macrocell.
+            Cached::Brick(b) => b.brick.bytes() + b.cells.bytes() + b.cells.len(),
             Cached::Image(i) => i.bytes(),
         }
     }
+}
+
+/// Reads the brick of `leaf` at `step` from `source` as a cache entry; also the bytes read.
+pub(super) fn read_brick(source: &dyn BrickSource, leaf: usize, step: usize) -> Result<(Arc<Cached>, usize)> {
+    let (brick, bytes) = source.brick(leaf, step)?;
+    let cells = Macrocells::new(&brick);
+    Ok((Arc::new(Cached::Brick(CachedBrick { brick, cells, distances: Mutex::new(None) })), bytes))
 }
 
 pub(super) type SharedCache = Arc<Mutex<ByteLru<CacheKey, Cached>>>;

@@ -4,7 +4,7 @@
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 
-use super::image_cache::{lock, CacheKey, Cached, SharedCache};
+use super::image_cache::{lock, read_brick, CacheKey, SharedCache};
 use super::transfer::Classifier;
 use crate::brick::BrickSource;
 use crate::tsp::{Kind, Tree, ViewOrder};
@@ -47,7 +47,7 @@ impl Prefetcher {
                         for item in items.iter().filter(|i| i.kind == Kind::Data) {
                             let leaf = tree.octree.nodes[item.node as usize].leaf as usize;
                             let [lo, hi] = tree.padded_range(leaf, item.a as usize);
-                            if job.classifier.transparent(lo, hi) {
+                            if job.classifier.transparent_samples(lo, hi) {
                                 continue;
                             }
                             let key = CacheKey::Brick { leaf: leaf as u32, step: item.a };
@@ -56,8 +56,8 @@ impl Prefetcher {
                             }
                             // A brick that fails to read is left for the frame that needs it,
                             // which reports the error.
-                            if let Ok((brick, _)) = source.brick(leaf, item.a as usize) {
-                                lock(&cache).insert(key, Arc::new(Cached::Brick(brick)));
+                            if let Ok((brick, _)) = read_brick(source.as_ref(), leaf, item.a as usize) {
+                                lock(&cache).insert(key, brick);
                                 counter.fetch_add(1, Ordering::Relaxed);
                             }
                         }

@@ -127,7 +127,8 @@ impl OwnedBox {
     }
 }
 
-/// What a march needs besides the ray: data, classification, shading and when to stop.
+/// What a march needs besides the ray: data, classification, shading, when to stop, and where
+/// it may jump over samples that cannot show.
 pub struct March<'a> {
     pub block: VoxelBlock<'a>,
     pub classifier: &'a Classifier,
@@ -137,17 +138,132 @@ pub struct March<'a> {
     pub dt: f32,
     /// Accumulated opacity at which the ray stops.
     pub termination: f32,
+    /// The block's transparent macrocells, or None to interpolate every sample.
+    pub skip: Option<Skip<'a>>,
+}
+
+/// Samples a march took: `samples` interpolated and classified, `skipped` jumped over in
+/// transparent macrocells. Their sum is what a march without skipping takes.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Taken {
+    pub samples: u64,
+    pub skipped: u64,
+}
+
+impl std::ops::Add for Taken {
+    type Output = Taken;
+    fn add(self, o: Taken) -> Taken {
+        Taken { samples: self.samples + o.samples, skipped: self.skipped + o.skipped }
+    }
+}
+
+impl std::ops::AddAssign for Taken {
+    fn add_assign(&mut self, o: Taken) {
+        *self = *self + o;
+    }
+}
+
+impl std::iter::Sum for Taken {
+    fn sum<I: Iterator<Item = Taken>>(iter: I) -> Taken {
+        iter.fold(Taken::default(), |a, b| a + b)
+    }
+}
+
+/// The macrocells of a march's block as the march reads them (`brick::macrocell`): per
+/// macrocell the Chebyshev distance, in macrocells, to the nearest one whose samples can show
+/// (0 for those), so that a sample in a macrocell at distance d >= 1 is transparent and so is
+/// every later sample of its ray until the ray leaves the cube of macrocells within d - 1.
+///
+/// Where the ray leaves that cube is computed from the sample's f32 position, less `slack`
+/// (`SLACK + SLACK_PER_UNIT * (reach + t)` voxels, t the sample's ray parameter), which bounds
+/// the rounding of both positions and of the bound itself: sample positions are within
+/// 2^-23 (|p| + t) of the exact line, so the jump never passes a sample whose own position lies
+/// outside the cube. The arithmetic is written once here and repeated operation for operation
+/// by the eight-lane march, so both jump the same samples.
+#[derive(Clone, Copy, Debug)]
+pub struct Skip<'a> {
+    pub distances: &'a [u8],
+    pub dims: [usize; 3],
+    /// Global index of the first cell of macrocell 0.
+    pub origin: [i32; 3],
+    /// `SLACK + SLACK_PER_UNIT * reach`, reach the largest coordinate the block's macrocells span.
+    pub slack: f32,
+}
+
+/// Absolute part of the slack of a jump, voxels.
+const SLACK: f32 = 1.0 / 1024.0;
+/// Part of the slack per voxel of position and per unit of ray parameter: 8 times the rounding.
+pub(super) const SLACK_PER_UNIT: f32 = 1.0 / (1u32 << 20) as f32;
+/// The longest jump, in samples (bounds the conversion to an integer).
+pub(super) const JUMP_CAP: f32 = (1u32 << 30) as f32;
+
+impl<'a> Skip<'a> {
+    /// `distances` as `Macrocells::distances` gives them for `cells`.
+    pub fn new(cells: &crate::brick::macrocell::Macrocells, distances: &'a [u8]) -> Skip<'a> {
+        assert_eq!(distances.len(), cells.len());
+        let side = crate::brick::macrocell::SIDE as i32;
+        let reach = (0..3)
+            .map(|a| (cells.origin[a].abs() + side * (cells.dims[a] as i32 + u8::MAX as i32)) as f32)
+            .fold(0.0f32, f32::max);
+        Skip { distances, dims: cells.dims, origin: cells.origin, slack: SLACK + SLACK_PER_UNIT * reach }
+    }
+
+    /// The macrocell of a sample in cell `cell` and its distance.
+    #[inline(always)]
+    pub(super) fn lookup(&self, cell: [i32; 3]) -> ([i32; 3], u8) {
+        let m: [i32; 3] = std::array::from_fn(|a| (cell[a] - self.origin[a]) >> 2);
+        debug_assert!((0..3).all(|a| m[a] >= 0 && (m[a] as usize) < self.dims[a]), "cell {cell:?} outside the block");
+        let i = (m[2] as usize * self.dims[1] + m[1] as usize) * self.dims[0] + m[0] as usize;
+        // SAFETY: samples lie in the block's own box, whose cells are the macrocells'.
+        (m, unsafe { *self.distances.get_unchecked(i) })
+    }
+
+    /// Samples from this one (at `p`, ray parameter `t`, in macrocell `m` at distance `d` >= 1)
+    /// on that are transparent: this one and every one before the ray leaves the cube of
+    /// macrocells within d - 1 of m, less the slack. `sign` is the sign of the ray's direction
+    /// per axis (+1 for 0), `inv` 1 / |direction| per axis (`f32::MAX` for 0).
+    #[inline(always)]
+    pub(super) fn jump(
+        &self,
+        p: [f32; 3],
+        t: f32,
+        m: [i32; 3],
+        d: u8,
+        sign: [f32; 3],
+        inv: [f32; 3],
+        inv_dt: f32,
+    ) -> i32 {
+        let d = d as i32;
+        let slack = t.mul_add(SLACK_PER_UNIT, self.slack);
+        let side = crate::brick::macrocell::SIDE as i32;
+        let gap = |a: usize| {
+            // The cube's face ahead along axis a: cells below origin + side (m + d) going up,
+            // from origin + side (m - d + 1) going down.
+            let face = if sign[a] > 0.0 { m[a] + d } else { m[a] - d + 1 };
+            let face = (self.origin[a] + side * face) as f32;
+            ((face - p[a]) * sign[a] - slack) * inv[a]
+        };
+        let reach = gap(0).min(gap(1)).min(gap(2));
+        1 + (reach * inv_dt).max(0.0).min(JUMP_CAP) as i32
+    }
+}
+
+/// Per axis of a direction: its sign (+1 for 0) and 1 / |component| (`f32::MAX` for 0), as
+/// `Skip::jump` takes them.
+#[inline(always)]
+pub(super) fn jump_axes(dir: [f32; 3]) -> ([f32; 3], [f32; 3]) {
+    (dir.map(|v| if v < 0.0 { -1.0 } else { 1.0 }), dir.map(|v| if v == 0.0 { f32::MAX } else { 1.0 / v.abs() }))
 }
 
 impl March<'_> {
     /// Composites samples `k0..=k1` front to back into `acc` (premultiplied RGBA); returns the
-    /// number of samples taken.
+    /// samples taken (interpolated, and jumped over in transparent macrocells).
     ///
     /// Interpolation, opacity, colour and compositing use fused multiply-adds (`mul_add`, one
     /// rounding, so the same bits on every CPU): compiled for the FMA instructions where the
     /// CPU has them, and the standard library's `fmaf` elsewhere.
     #[inline]
-    pub fn run(&self, ray: &Ray, k0: i32, k1: i32, acc: &mut [f32; 4]) -> u64 {
+    pub fn run(&self, ray: &Ray, k0: i32, k1: i32, acc: &mut [f32; 4]) -> Taken {
         #[cfg(target_arch = "x86_64")]
         if is_x86_feature_detected!("fma") {
             // SAFETY: the CPU has FMA.
@@ -159,18 +275,30 @@ impl March<'_> {
     /// `march` compiled with FMA instructions.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "fma")]
-    unsafe fn run_fused(&self, ray: &Ray, k0: i32, k1: i32, acc: &mut [f32; 4]) -> u64 {
+    unsafe fn run_fused(&self, ray: &Ray, k0: i32, k1: i32, acc: &mut [f32; 4]) -> Taken {
         self.march(ray, k0, k1, acc)
     }
 
     #[inline(always)]
-    fn march(&self, ray: &Ray, k0: i32, k1: i32, acc: &mut [f32; 4]) -> u64 {
+    fn march(&self, ray: &Ray, k0: i32, k1: i32, acc: &mut [f32; 4]) -> Taken {
         // Locals rather than fields: the loop then keeps everything in registers.
         let (block, classifier, dt, termination) = (self.block, self.classifier, self.dt, self.termination);
+        let (sign, inv) = jump_axes(ray.dir);
+        let inv_dt = 1.0 / dt;
         let mut c = *acc;
         let mut k = k0;
+        let mut skipped = 0;
         while k <= k1 && c[3] < termination {
             let p = position(ray, k, dt);
+            if let Some(skip) = &self.skip {
+                let (m, d) = skip.lookup(p.map(floor));
+                if d > 0 {
+                    let n = skip.jump(p, k as f32 * dt, m, d, sign, inv, inv_dt).min(k1 + 1 - k);
+                    skipped += n as u64;
+                    k += n;
+                    continue;
+                }
+            }
             k += 1;
             let Some(mut s) = classifier.classify(block.value(p)) else {
                 continue;
@@ -184,8 +312,15 @@ impl March<'_> {
             c = std::array::from_fn(|i| w.mul_add(s[i], c[i]));
         }
         *acc = c;
-        (k - k0) as u64
+        Taken { samples: (k - k0) as u64 - skipped, skipped }
     }
+}
+
+/// `floor` of a sample position's component: truncation, as `VoxelBlock::value` takes it.
+#[inline(always)]
+fn floor(x: f32) -> i32 {
+    // SAFETY: sample positions are non-negative and inside the grid, far below i32::MAX.
+    unsafe { x.to_int_unchecked() }
 }
 
 impl March<'_> {
@@ -209,11 +344,15 @@ impl March<'_> {
     /// sample counts), with positions and interpolation four wide. A lane whose run
     /// `k0[l]..=k1[l]` is empty (k0 > k1) takes no samples.
     #[inline]
-    pub fn run4(&self, rays: &[Ray; 4], k0: [i32; 4], k1: [i32; 4], acc: &mut [[f32; 4]; 4]) -> u64 {
+    pub fn run4(&self, rays: &[Ray; 4], k0: [i32; 4], k1: [i32; 4], acc: &mut [[f32; 4]; 4]) -> Taken {
+        if self.skip.is_some() {
+            // Lanes that jump apart are marched one at a time.
+            return (0..4).filter(|&l| k0[l] <= k1[l]).map(|l| self.run(&rays[l], k0[l], k1[l], &mut acc[l])).sum();
+        }
         let (block, classifier, dt, termination) = (self.block, self.classifier, self.dt, self.termination);
         let lanes = 0..4usize;
         let first = lanes.clone().filter(|&l| k0[l] <= k1[l]).map(|l| k0[l]).min();
-        let Some(first) = first else { return 0 };
+        let Some(first) = first else { return Taken::default() };
         let last = lanes.clone().filter(|&l| k0[l] <= k1[l]).map(|l| k1[l]).max().expect("a lane is not empty");
         let origin: [[f32; 4]; 3] = std::array::from_fn(|a| std::array::from_fn(|l| rays[l].origin[a]));
         let dir: [[f32; 4]; 3] = std::array::from_fn(|a| std::array::from_fn(|l| rays[l].dir[a]));
@@ -253,20 +392,20 @@ impl March<'_> {
             }
         }
         *acc = c;
-        taken
+        Taken { samples: taken, skipped: 0 }
     }
 }
 
 impl March<'_> {
     /// Eight rays at once: the AVX2 march where the CPU has it, else `run4` on each half. The same pixels and sample counts as `run` either way.
     #[inline]
-    pub fn run8(&self, rays: &[Ray; 8], k0: [i32; 8], k1: [i32; 8], acc: &mut [[f32; 4]; 8]) -> u64 {
+    pub fn run8(&self, rays: &[Ray; 8], k0: [i32; 8], k1: [i32; 8], acc: &mut [[f32; 4]; 8]) -> Taken {
         #[cfg(target_arch = "x86_64")]
         if super::simd::available() {
             // SAFETY: the CPU has AVX2, and the runs are `OwnedBox::samples` of this block's box.
             return unsafe { super::simd::run8(self, rays, k0, k1, acc) };
         }
-        let mut taken = 0;
+        let mut taken = Taken::default();
         for h in [0, 4] {
             let quad = |v: &[i32; 8]| -> [i32; 4] { std::array::from_fn(|l| v[h + l]) };
             let rays4: [Ray; 4] = std::array::from_fn(|l| rays[h + l]);
@@ -352,6 +491,7 @@ mod tests {
                 inv_spacing: [1.0; 3],
                 dt: 0.5,
                 termination: 0.999,
+                skip: None,
             };
             let mut used = 0;
             for i in 0..50 {
@@ -368,7 +508,7 @@ mod tests {
                 let runs: [(i32, i32); 4] = std::array::from_fn(|l| bounds.samples(&rays[l], 0.5).unwrap_or((1, 0)));
                 let mut wide = [[0.0f32; 4]; 4];
                 let taken = march.run4(&rays, runs.map(|r| r.0), runs.map(|r| r.1), &mut wide);
-                let mut want = 0;
+                let mut want = Taken::default();
                 for l in 0..4 {
                     let mut px = [0.0f32; 4];
                     if runs[l].0 <= runs[l].1 {

@@ -40,6 +40,7 @@ pub fn render_reference(
         inv_spacing: grid.spacing.map(|s| (1.0 / s) as f32),
         dt,
         termination,
+        skip: None,
     };
     let empty = match mode {
         Mode::Composite => [0.0f32; 4],
@@ -55,7 +56,7 @@ pub fn render_reference(
                 let ray = view.ray(x, y);
                 if let Some((k0, k1)) = bounds.samples(&ray, dt) {
                     samples += match mode {
-                        Mode::Composite => march.run(&ray, k0, k1, px),
+                        Mode::Composite => march.run(&ray, k0, k1, px).samples,
                         Mode::Mip => march.run_max(&ray, k0, k1, &mut px[0]),
                     };
                 }

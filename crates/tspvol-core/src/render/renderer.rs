@@ -10,9 +10,9 @@ use rayon::prelude::*;
 
 use super::camera::{Camera, View};
 use super::composite::{composite, maximum, mip_image, straight_alpha, PartialImage, NO_SAMPLE};
-use super::image_cache::{lock, CacheKey, Cached, SharedCache};
+use super::image_cache::{lock, read_brick, CacheKey, Cached, SharedCache};
 use super::prefetch::{PrefetchJob, Prefetcher};
-use super::raycast::{constant_run, March, OwnedBox};
+use super::raycast::{constant_run, March, OwnedBox, Skip, Taken};
 use super::reference::render_reference;
 use super::settings::Mode;
 use super::transfer::{Classifier, Shading, TransferFunction};
@@ -57,7 +57,11 @@ pub struct FrameStats {
     pub cache_hits: u64,
     /// Milliseconds spent waiting on brick reads, summed over the workers that waited.
     pub stall_ms: f64,
+    /// Samples interpolated and classified.
     pub samples: u64,
+    /// Samples jumped over in macrocells whose values the opacity maps to zero: with
+    /// `samples`, every sample the reference renderer takes.
+    pub samples_skipped: u64,
     pub cache_bytes: u64,
 }
 
@@ -73,6 +77,7 @@ struct Prepared {
     view: View,
     classifier: Arc<Classifier>,
     key: u64,
+    opacity_key: u64,
     dt: f32,
     termination: f32,
 }
@@ -85,6 +90,9 @@ pub struct Renderer {
     cache: SharedCache,
     pool: Option<rayon::ThreadPool>,
     prefetcher: Option<Prefetcher>,
+    /// Whether rays jump over transparent macrocells (on; off only to test that it changes
+    /// nothing).
+    skipping: bool,
 }
 
 fn prepare(tree: &Tree, s: &RenderSettings) -> Result<Prepared> {
@@ -100,6 +108,7 @@ fn prepare(tree: &Tree, s: &RenderSettings) -> Result<Prepared> {
         view,
         classifier: Arc::new(classifier),
         key: s.key(),
+        opacity_key: s.opacity_key(),
         dt: dt as f32,
         termination: s.termination as f32,
     })
@@ -132,7 +141,7 @@ impl Renderer {
             ),
         };
         let cache = Arc::new(Mutex::new(ByteLru::new(memory_budget)));
-        Ok(Renderer { tree, source, settings, prepared, cache, pool, prefetcher: None })
+        Ok(Renderer { tree, source, settings, prepared, cache, pool, prefetcher: None, skipping: true })
     }
 
     pub fn tree(&self) -> &Arc<Tree> {
@@ -174,6 +183,12 @@ impl Renderer {
 
     fn lock_cache(&self) -> std::sync::MutexGuard<'_, ByteLru<CacheKey, Cached>> {
         lock(&self.cache)
+    }
+
+    /// Turns the macrocell skip on or off (on by default). Frames are the same bit for bit
+    /// either way; off, every sample is interpolated.
+    pub fn set_skipping(&mut self, on: bool) {
+        self.skipping = on;
     }
 
     /// Turns read-ahead on or off: after each frame at step t, a background thread reads the
@@ -295,6 +310,7 @@ impl Renderer {
         }
         stats.images_rendered = missing.len() as u64;
         stats.samples = counters.samples.load(Ordering::Relaxed);
+        stats.samples_skipped = counters.skipped.load(Ordering::Relaxed);
         stats.bricks_loaded = counters.bricks_loaded.load(Ordering::Relaxed);
         stats.bytes_read = counters.bytes_read.load(Ordering::Relaxed);
         stats.cache_hits = stats.images_reused + counters.brick_hits.load(Ordering::Relaxed);
@@ -328,21 +344,22 @@ impl Renderer {
         CacheKey::Image { settings: self.prepared.key, node: item.node, kind: item.kind, a: item.a, b }
     }
 
-    /// DESIGN.md's skip test: zero opacity over every value the item's samples can read.
+    /// DESIGN.md's skip test: zero opacity over every value the item's samples can read (for
+    /// DATA, over every value interpolated from its brick's voxels).
     fn transparent(&self, item: &Item) -> bool {
         let tree = &self.tree;
-        let (lo, hi) = match item.kind {
+        let classifier = &self.prepared.classifier;
+        match item.kind {
             Kind::Mean => {
                 let m = tree.stat(item.node as usize, item.span as usize).mean as f32;
-                (m, m)
+                classifier.transparent(m, m)
             }
             Kind::Data => {
                 let leaf = tree.octree.nodes[item.node as usize].leaf as usize;
                 let [lo, hi] = tree.padded_range(leaf, item.a as usize);
-                (lo, hi)
+                classifier.transparent_samples(lo, hi)
             }
-        };
-        self.prepared.classifier.transparent(lo, hi)
+        }
     }
 
     fn brick(&self, leaf: usize, step: usize, counters: &Counters) -> Result<Arc<Cached>> {
@@ -352,16 +369,15 @@ impl Renderer {
             return Ok(b);
         }
         let started = Instant::now();
-        let (brick, bytes) = self.source.brick(leaf, step)?;
+        let (cached, bytes) = read_brick(self.source.as_ref(), leaf, step)?;
         counters.stall_us.fetch_add(started.elapsed().as_micros() as u64, Ordering::Relaxed);
         counters.bricks_loaded.fetch_add(1, Ordering::Relaxed);
         counters.bytes_read.fetch_add(bytes as u64, Ordering::Relaxed);
-        let cached = Arc::new(Cached::Brick(brick));
         self.lock_cache().insert(key, cached.clone());
         Ok(cached)
     }
 
-    fn march<'a>(&'a self, brick: &'a Brick) -> March<'a> {
+    fn march<'a>(&'a self, brick: &'a Brick, skip: Option<Skip<'a>>) -> March<'a> {
         let p = &self.prepared;
         March {
             block: brick.block(),
@@ -370,6 +386,7 @@ impl Renderer {
             inv_spacing: self.tree.grid.spacing.map(|s| (1.0 / s) as f32),
             dt: p.dt,
             termination: p.termination,
+            skip,
         }
     }
 
@@ -413,8 +430,8 @@ impl Renderer {
             }
             Kind::Data if mip => {
                 let cached = self.brick(node.leaf as usize, item.a as usize, counters)?;
-                let Cached::Brick(brick) = cached.as_ref() else { unreachable!("brick keys hold bricks") };
-                let march = self.march(brick);
+                let Cached::Brick(entry) = cached.as_ref() else { unreachable!("brick keys hold bricks") };
+                let march = self.march(&entry.brick, None);
                 let samples: u64 = image
                     .pixels
                     .par_chunks_mut(width)
@@ -434,18 +451,23 @@ impl Renderer {
             }
             Kind::Data => {
                 let cached = self.brick(node.leaf as usize, item.a as usize, counters)?;
-                let Cached::Brick(brick) = cached.as_ref() else { unreachable!("brick keys hold bricks") };
-                let march = self.march(brick);
+                let Cached::Brick(entry) = cached.as_ref() else { unreachable!("brick keys hold bricks") };
+                // Rays jump over the macrocells whose samples cannot show, where there are any.
+                let classifier = &p.classifier;
+                let distances = entry.distances(p.opacity_key, |[lo, hi]| !classifier.transparent_samples(lo, hi));
+                let skip =
+                    (self.skipping && distances.iter().any(|&d| d > 0)).then(|| Skip::new(&entry.cells, &distances));
+                let march = self.march(&entry.brick, skip);
                 // Rays go eight at a time in tiles of 4 x 2 pixels: neighbours in both
                 // directions enter and leave the box at nearly the same sample, so fewer lanes
                 // idle than in a row of eight.
-                let samples: u64 = image
+                let taken: Taken = image
                     .pixels
                     .par_chunks_mut(2 * width)
                     .enumerate()
                     .map(|(pair, out)| {
                         let y = y0 + 2 * pair;
-                        let mut samples = 0;
+                        let mut samples = Taken::default();
                         let tiled = if out.len() == 2 * width { width / 4 * 4 } else { 0 };
                         let (top, bottom) = out.split_at_mut(width.min(out.len()));
                         for q in (0..tiled).step_by(4) {
@@ -468,7 +490,8 @@ impl Renderer {
                         samples
                     })
                     .sum();
-                counters.samples.fetch_add(samples, Ordering::Relaxed);
+                counters.samples.fetch_add(taken.samples, Ordering::Relaxed);
+                counters.skipped.fetch_add(taken.skipped, Ordering::Relaxed);
             }
         }
         Ok(image)
@@ -478,6 +501,7 @@ impl Renderer {
 #[derive(Default)]
 struct Counters {
     samples: AtomicU64,
+    skipped: AtomicU64,
     bricks_loaded: AtomicU64,
     bytes_read: AtomicU64,
     brick_hits: AtomicU64,
@@ -561,6 +585,59 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// Rays that jump over transparent macrocells give the frame of rays that interpolate
+    /// every sample, bit for bit, and the two kinds of samples add up to the reference
+    /// renderer's; on odd extents and spacing other than 1 (missing voxels are the march
+    /// tests' and the macrocells').
+    #[test]
+    fn skipping_transparent_macrocells_changes_no_pixel() {
+        let dims = [45, 23, 30];
+        let mut data = Vec::new();
+        for z in 0..dims[2] {
+            for y in 0..dims[1] {
+                for x in 0..dims[0] {
+                    // A blob in every brick of 16 voxels (so that no item is skipped whole) and a
+                    // large one, over a background the opacity hides.
+                    let blob = |c: [f32; 3], r2: f32| {
+                        let d = [x as f32 - c[0], y as f32 - c[1], z as f32 - c[2]];
+                        (-(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]) / r2).exp()
+                    };
+                    let lattice =
+                        blob([(x / 16 * 16 + 7) as f32, (y / 16 * 16 + 5) as f32, (z / 16 * 16 + 6) as f32], 4.0);
+                    let v = 0.3 + 2.5 * blob([30.0, 9.0, 14.0], 60.0) + 1.5 * lattice + 0.05 * (x as f32 * 0.4).sin();
+                    data.push(v);
+                }
+            }
+        }
+        let grid = Grid::new(dims, [1.0, 1.3, 0.8], [0.0; 3]).unwrap();
+        let series = MemorySeries::new(grid, 1, data).unwrap();
+        let (tree, bricks) = build(&series, BuildOptions { brick: 16, metric: Metric::Range }, &|_, _| {}).unwrap();
+        let (tree, bricks): (Arc<Tree>, Arc<dyn BrickSource>) = (Arc::new(tree), Arc::new(bricks));
+        let mut jumped = 0;
+        for (fov, shading, step) in [(None, false, 0.5), (Some(35.0), true, 1.0), (None, true, 0.37)] {
+            let mut s = settings(&tree, fov, 40.0, shading);
+            s.step = step;
+            s.transfer.opacity = vec![[0.6, 0.0], [1.5, 0.2], [2.8, 0.5]];
+            let mut plain = Renderer::new(tree.clone(), bricks.clone(), s.clone(), 1 << 28, None).unwrap();
+            plain.set_skipping(false);
+            let skipping = Renderer::new(tree.clone(), bricks.clone(), s, 1 << 28, None).unwrap();
+            let (a, b) = (plain.render(0, 0.0, 0.0).unwrap(), skipping.render(0, 0.0, 0.0).unwrap());
+            assert!(a.image.iter().any(|&v| v > 0.01), "the frame must not be blank");
+            assert_eq!(
+                a.image.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                b.image.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
+            );
+            assert_eq!(a.stats.samples_skipped, 0);
+            assert_eq!(b.stats.samples + b.stats.samples_skipped, a.stats.samples);
+            // With no item skipped whole and no ray stopped early, every sample of the
+            // reference renderer is taken or jumped.
+            assert_eq!(a.stats.items_skipped, 0);
+            assert_eq!(a.stats.samples, skipping.render_reference(0).unwrap().stats.samples);
+            jumped += b.stats.samples_skipped;
+        }
+        assert!(jumped > 10_000, "{jumped} samples jumped");
     }
 
     #[test]

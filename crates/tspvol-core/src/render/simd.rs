@@ -11,7 +11,7 @@
 use std::arch::x86_64::*;
 
 use super::camera::Ray;
-use super::raycast::{March, OwnedBox};
+use super::raycast::{jump_axes, March, OwnedBox, Taken, JUMP_CAP, SLACK_PER_UNIT};
 use super::transfer::{Classifier, Correction, Shading, CORRECTION_ENTRIES};
 
 /// Whether this CPU runs `run8` (detected once by the standard library, then a load). Every
@@ -290,7 +290,7 @@ unsafe fn colour<const LOG: bool, const CORRECTION: u8>(w: &Wide, v: __m256, alp
 /// The CPU must support AVX2 (`available()`), and every sample of every run must lie in the
 /// block's owned box, as `OwnedBox::samples` guarantees.
 #[target_feature(enable = "avx2,fma,popcnt")]
-pub unsafe fn run8(march: &March, rays: &[Ray; 8], k0: [i32; 8], k1: [i32; 8], acc: &mut [[f32; 4]; 8]) -> u64 {
+pub unsafe fn run8(march: &March, rays: &[Ray; 8], k0: [i32; 8], k1: [i32; 8], acc: &mut [[f32; 4]; 8]) -> Taken {
     let c = march.classifier;
     let points = match c.xs.len() {
         0..=2 => 2,
@@ -304,16 +304,25 @@ pub unsafe fn run8(march: &March, rays: &[Ray; 8], k0: [i32; 8], k1: [i32; 8], a
         Correction::Table => TABLE,
     };
     // The classifier's shape as const parameters, one level at a time.
+    macro_rules! by_skip {
+        ($log:literal, $correction:ident, $points:literal, $shaded:literal) => {
+            if march.skip.is_some() {
+                run8_shaped::<$log, $correction, $points, $shaded, true>(march, rays, k0, k1, acc)
+            } else {
+                run8_shaped::<$log, $correction, $points, $shaded, false>(march, rays, k0, k1, acc)
+            }
+        };
+    }
     macro_rules! by_points {
         ($log:literal, $correction:ident) => {
             match (points, march.shading.is_some()) {
-                (2, false) => run8_shaped::<$log, $correction, 2, false>(march, rays, k0, k1, acc),
-                (4, false) => run8_shaped::<$log, $correction, 4, false>(march, rays, k0, k1, acc),
-                (7, false) => run8_shaped::<$log, $correction, 7, false>(march, rays, k0, k1, acc),
-                (_, false) => run8_shaped::<$log, $correction, 0, false>(march, rays, k0, k1, acc),
+                (2, false) => by_skip!($log, $correction, 2, false),
+                (4, false) => by_skip!($log, $correction, 4, false),
+                (7, false) => by_skip!($log, $correction, 7, false),
+                (_, false) => by_skip!($log, $correction, 0, false),
                 // Shaded marches are bound by the gradient: the general counts do.
-                (0, true) => run8_shaped::<$log, $correction, 0, true>(march, rays, k0, k1, acc),
-                (_, true) => run8_shaped::<$log, $correction, 7, true>(march, rays, k0, k1, acc),
+                (0, true) => by_skip!($log, $correction, 0, true),
+                (_, true) => by_skip!($log, $correction, 7, true),
             }
         };
     }
@@ -339,18 +348,24 @@ const TABLE: u8 = 2;
 
 #[inline]
 #[target_feature(enable = "avx2,fma,popcnt")]
-unsafe fn run8_shaped<const LOG: bool, const CORRECTION: u8, const POINTS: usize, const SHADED: bool>(
+unsafe fn run8_shaped<
+    const LOG: bool,
+    const CORRECTION: u8,
+    const POINTS: usize,
+    const SHADED: bool,
+    const SKIP: bool,
+>(
     march: &March,
     rays: &[Ray; 8],
     k0: [i32; 8],
     k1: [i32; 8],
     acc: &mut [[f32; 4]; 8],
-) -> u64 {
-    // Each lane walks its own run from its own first sample: at step j lane l takes sample
-    // k0[l] + j. The lanes start together, and idle only where their runs' lengths differ.
-    let steps = (0..8).map(|l| k1[l] - k0[l] + 1).max().unwrap_or(0);
-    if steps <= 0 {
-        return 0;
+) -> Taken {
+    // Each lane walks its own run from its own first sample: lane l starts at sample k0[l] and
+    // moves on by one sample a step, or (SKIP) by the samples `Skip::jump` finds transparent.
+    // The lanes start together, and idle only where their runs' lengths differ.
+    if (0..8).all(|l| k1[l] < k0[l]) {
+        return Taken::default();
     }
 
     let block = march.block;
@@ -421,21 +436,31 @@ unsafe fn run8_shaped<const LOG: bool, const CORRECTION: u8, const POINTS: usize
         [gx, gy, gz]
     };
 
+    // `Skip::jump`'s constants: per axis the direction's sign and 1 / |component|, the
+    // macrocells' origin and strides, the slack.
+    let jumps = march.skip.map(|skip| {
+        let sign: [__m256; 3] = std::array::from_fn(|a| lanes(|l| jump_axes(rays[l].dir).0[a]));
+        let inv: [__m256; 3] = std::array::from_fn(|a| lanes(|l| jump_axes(rays[l].dir).1[a]));
+        let origin: [__m256i; 3] = skip.origin.map(|o| _mm256_set1_epi32(o));
+        let strides = [_mm256_set1_epi32(skip.dims[0] as i32), _mm256_set1_epi32((skip.dims[0] * skip.dims[1]) as i32)];
+        (skip.distances.as_ptr(), sign, inv, origin, strides, _mm256_set1_ps(skip.slack))
+    });
+    let inv_dt = _mm256_set1_ps(1.0 / march.dt);
+    let next = _mm256_add_epi32(k1_v, _mm256_set1_epi32(1));
+
     let wide = Wide::new(march.classifier);
     let mut c: [__m256; 4] = std::array::from_fn(|i| lanes(|l| acc[l][i]));
-    let mut taken = 0u64;
-    for j in 0..steps {
-        let k = _mm256_add_epi32(k0_v, _mm256_set1_epi32(j));
+    let mut taken = Taken::default();
+    let mut k = k0_v;
+    loop {
         let live = _mm256_castps_si256(_mm256_cmp_ps::<_CMP_LT_OQ>(c[3], termination));
         // k <= k1 and the ray still open (k >= k0 from the start; an empty run has k1 < k0).
         let outside = _mm256_cmpgt_epi32(k, k1_v);
         let active = _mm256_andnot_si256(outside, live);
-        let mask = _mm256_movemask_ps(_mm256_castsi256_ps(active));
-        if mask == 0 {
+        if _mm256_movemask_ps(_mm256_castsi256_ps(active)) == 0 {
             // Every lane is past its run or stopped by opacity: neither comes back.
             break;
         }
-        taken += mask.count_ones() as u64;
 
         // `position`: origin + dir * (k dt), with t = k dt rounded as the scalar march
         // rounds it (the conversion rounds to nearest, as `k as f32` does).
@@ -443,16 +468,70 @@ unsafe fn run8_shaped<const LOG: bool, const CORRECTION: u8, const POINTS: usize
         let p: [__m256; 3] = std::array::from_fn(|a| _mm256_fmadd_ps(dir[a], t, origin[a]));
         // `VoxelBlock::value`: truncation is the floor of these non-negative positions.
         let cell: [__m256i; 3] = std::array::from_fn(|a| _mm256_cvttps_epi32(p[a]));
+
+        // `Skip::lookup` and `Skip::jump` for the lanes in their runs: `jump` holds the samples
+        // each lane moves on by at the end of this step (1 for a sample that is interpolated).
+        let (mut idle, mut step) = (outside, _mm256_set1_epi32(1));
+        if SKIP {
+            let (distances, sign, inv, m0, strides, slack) = jumps.unwrap_unchecked();
+            let m: [__m256i; 3] = std::array::from_fn(|a| _mm256_srai_epi32::<2>(_mm256_sub_epi32(cell[a], m0[a])));
+            let at = _mm256_add_epi32(
+                _mm256_add_epi32(m[0], _mm256_mullo_epi32(m[1], strides[0])),
+                _mm256_mullo_epi32(m[2], strides[1]),
+            );
+            // Lanes past their run may be anywhere: they read macrocell 0.
+            let at = indices(_mm256_andnot_si256(outside, at));
+            let byte = |l: usize| *distances.offset(at[l] as isize) as i32;
+            let d = _mm256_setr_epi32(byte(0), byte(1), byte(2), byte(3), byte(4), byte(5), byte(6), byte(7));
+            // Lanes in their runs, still open, at a sample in a transparent macrocell.
+            let clear = _mm256_and_si256(active, _mm256_cmpgt_epi32(d, _mm256_setzero_si256()));
+            if _mm256_movemask_ps(_mm256_castsi256_ps(clear)) != 0 {
+                let slack = _mm256_fmadd_ps(t, _mm256_set1_ps(SLACK_PER_UNIT), slack);
+                let reach = (0..3)
+                    .map(|a| {
+                        // The cube's face ahead: m + d going up, m - d + 1 going down.
+                        let up = _mm256_cmp_ps::<_CMP_GT_OQ>(sign[a], _mm256_setzero_ps());
+                        let face = _mm256_blendv_epi8(
+                            _mm256_sub_epi32(_mm256_add_epi32(m[a], _mm256_set1_epi32(1)), d),
+                            _mm256_add_epi32(m[a], d),
+                            _mm256_castps_si256(up),
+                        );
+                        let face = _mm256_cvtepi32_ps(_mm256_add_epi32(m0[a], _mm256_slli_epi32::<2>(face)));
+                        _mm256_mul_ps(_mm256_sub_ps(_mm256_mul_ps(_mm256_sub_ps(face, p[a]), sign[a]), slack), inv[a])
+                    })
+                    .reduce(|a, b| _mm256_min_ps(a, b))
+                    .unwrap_unchecked();
+                let n = _mm256_mul_ps(reach, inv_dt);
+                let n = _mm256_min_ps(_mm256_max_ps(n, _mm256_setzero_ps()), _mm256_set1_ps(JUMP_CAP));
+                let n = _mm256_add_epi32(_mm256_cvttps_epi32(n), _mm256_set1_epi32(1));
+                // No further than one past the run.
+                let n = _mm256_min_epi32(n, _mm256_sub_epi32(next, k));
+                taken.skipped += lane_sum(_mm256_and_si256(clear, n));
+                // (Letting the lanes at visible samples wait until more of them are, so that
+                // fewer lanes idle in the steps that interpolate, was slower.)
+                step = _mm256_blendv_epi8(step, n, clear);
+                idle = _mm256_or_si256(idle, clear);
+            }
+        }
+        let visible_lanes = _mm256_andnot_si256(idle, live);
+        let mask = _mm256_movemask_ps(_mm256_castsi256_ps(visible_lanes));
+        k = _mm256_add_epi32(k, step);
+        if SKIP && mask == 0 {
+            continue;
+        }
+        taken.samples += mask.count_ones() as u64;
+
         let frac: [__m256; 3] = std::array::from_fn(|a| _mm256_sub_ps(p[a], _mm256_cvtepi32_ps(cell[a])));
         let o = _mm256_add_epi32(
             _mm256_add_epi32(cell[0], _mm256_mullo_epi32(cell[1], sy_v)),
             _mm256_mullo_epi32(cell[2], sz_v),
         );
         let o = _mm256_sub_epi32(o, base_v);
-        // Lanes outside their run read the safe voxel. The choice depends on j alone, not on
-        // the opacity so far: the loads and everything after them then do not wait for the
-        // previous sample's compositing, and consecutive samples overlap in the pipeline.
-        let o = indices(_mm256_blendv_epi8(o, safe, outside));
+        // Lanes outside their run (or in a transparent macrocell) read the safe voxel. The
+        // choice depends on k alone, not on the opacity so far: the loads and everything after
+        // them then do not wait for the previous sample's compositing, and consecutive samples
+        // overlap in the pipeline.
+        let o = indices(_mm256_blendv_epi8(o, safe, idle));
         // SAFETY: lanes in their run sample inside the owned box, whose cells and their +1
         // neighbours lie in the padded block.
         let [tx, ty, tz] = frac;
@@ -476,7 +555,7 @@ unsafe fn run8_shaped<const LOG: bool, const CORRECTION: u8, const POINTS: usize
         );
 
         let (alpha, visible) = opacity::<POINTS>(&wide, value);
-        let keep = _mm256_and_ps(visible, _mm256_castsi256_ps(active));
+        let keep = _mm256_and_ps(visible, _mm256_castsi256_ps(_mm256_andnot_si256(idle, active)));
         if _mm256_movemask_ps(keep) == 0 {
             // Nothing shows here: no colour, light or compositing (which would add zeros).
             continue;
@@ -498,6 +577,16 @@ unsafe fn run8_shaped<const LOG: bool, const CORRECTION: u8, const POINTS: usize
         *px = std::array::from_fn(|i| c[i][l]);
     }
     taken
+}
+
+/// The sum of eight i32 lanes (non-negative here).
+#[inline]
+#[target_feature(enable = "avx2,fma,popcnt")]
+unsafe fn lane_sum(v: __m256i) -> u64 {
+    let x = _mm_add_epi32(_mm256_castsi256_si128(v), _mm256_extracti128_si256::<1>(v));
+    let x = _mm_add_epi32(x, _mm_shuffle_epi32::<0b01_00_11_10>(x));
+    let x = _mm_add_epi32(x, _mm_shuffle_epi32::<0b10_11_00_01>(x));
+    _mm_cvtsi128_si32(x) as u32 as u64
 }
 
 /// `OwnedBox::samples` for eight rays: lane l holds the run `[k0, k1]` of `rays[l]`, or
@@ -617,9 +706,8 @@ pub unsafe fn samples8(bounds: &OwnedBox, rays: &[Ray; 8], dt: f32) -> ([i32; 8]
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::render::raycast::OwnedBox;
+    use crate::render::raycast::{OwnedBox, Skip};
     use crate::render::transfer::{Scale, TransferFunction};
-    use crate::volume::VoxelBlock;
 
     /// A small xorshift generator: the test needs varied inputs, not statistical quality.
     struct Rng(u64);
@@ -639,23 +727,16 @@ mod tests {
     }
 
     /// Every classifier shape, eight lanes against the scalar march: the same bits in every
-    /// channel and the same sample counts, with rays that stop early, miss, or start late.
-    #[test]
-    fn eight_lanes_equal_the_scalar_march() {
-        if !available() {
-            return;
-        }
-        let (lo, hi) = ([32usize, 0, 16], [64usize, 32, 48]);
+    /// channel and the same sample counts, with rays that stop early, miss, or start late;
+    /// with and without the macrocell skip, which changes no bit and takes as many samples
+    /// (interpolated plus jumped) as the march without it.
+    fn eight_lanes_against_the_scalar_march(data: &[f32], lo: [usize; 3], hi: [usize; 3], seed: u64) -> [usize; 3] {
         let dims = [40, 40, 40];
         let (base, padded) = crate::brick::LeafBox { lo, hi }.padded();
-        let mut rng = Rng(0x9e3779b97f4a7c15);
-        // Noise, except for a constant slab where the gradient is zero and shading leaves
-        // samples unlit.
-        let slab = padded[0] * padded[1] * 12;
-        let data: Vec<f32> = (0..padded.iter().product::<usize>())
-            .map(|i| if i < slab { 1.3 } else { 0.05 + 3.0 * rng.next() })
-            .collect();
-        let block = VoxelBlock::new(&data, base.map(|b| b as i32), padded);
+        let mut rng = Rng(seed);
+        let brick = crate::brick::Brick { data: data.to_vec(), base: base.map(|b| b as i32), dims: padded };
+        let cells = crate::brick::macrocell::Macrocells::new(&brick);
+        let block = brick.block();
         let bounds = OwnedBox::new(lo, hi, dims);
         let many: Vec<[f64; 2]> = (0..11).map(|i| [0.2 + 0.25 * i as f64, (i % 4) as f64 * 0.3]).collect();
         let shapes = [
@@ -667,24 +748,28 @@ mod tests {
             (many.clone(), Scale::Linear),
             (many, Scale::Log),
         ];
-        let (mut lanes_used, mut lanes_stopped) = (0, 0);
+        let (mut lanes_used, mut lanes_stopped, mut jumped) = (0, 0, 0);
         let glossy = Shading { ambient: 0.2, diffuse: 0.6, specular: 0.5, shininess: 7.0 };
         let lights = [None, Some(Shading::default()), Some(glossy)];
         let cases = shapes.iter().flat_map(|shape| [0.5, 1.0, 0.37].map(|dt| (shape, dt)));
         for ((opacity, scale), dt) in cases {
             for shading in lights {
                 let classifier = transfer(opacity.clone(), *scale).classifier([0.05, 3.05], dt).unwrap();
-                let march = March {
+                let distances = cells.distances(|[lo, hi]| !classifier.transparent_samples(lo, hi));
+                let plain = March {
                     block,
                     classifier: &classifier,
                     shading: shading.as_ref(),
                     inv_spacing: if shading.is_some() { [1.0, 0.5, 2.0] } else { [1.0; 3] },
                     dt: dt as f32,
                     termination: 0.99,
+                    skip: None,
                 };
+                let skipping = March { skip: Some(Skip::new(&cells, &distances)), ..plain };
                 for _ in 0..40 {
                     // Eight neighbouring rays aimed at a random point of the box, from outside it.
-                    let target = [34.0 + 28.0 * rng.next(), 2.0 + 28.0 * rng.next(), 18.0 + 28.0 * rng.next()];
+                    let target: [f32; 3] =
+                        std::array::from_fn(|a| lo[a] as f32 + 2.0 + (hi[a] - lo[a] - 4) as f32 * rng.next());
                     let d = [0.6 * rng.next() - 0.3, 0.6 * rng.next() - 0.3, 1.0];
                     let n = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
                     let rays: [Ray; 8] = std::array::from_fn(|l| {
@@ -698,28 +783,88 @@ mod tests {
                         std::array::from_fn(|l| bounds.samples(&rays[l], dt as f32).unwrap_or((1, 0)));
                     let start: [[f32; 4]; 8] =
                         std::array::from_fn(|l| if l % 3 == 0 { [0.1, 0.05, 0.0, 0.2] } else { [0.0; 4] });
-                    let mut wide = start;
-                    let taken = unsafe { run8(&march, &rays, runs.map(|r| r.0), runs.map(|r| r.1), &mut wide) };
-                    let mut want = 0;
+                    let mut want = Taken::default();
+                    let mut scalar = start;
                     for l in 0..8 {
-                        let mut px = start[l];
                         if runs[l].0 <= runs[l].1 {
-                            want += march.run(&rays[l], runs[l].0, runs[l].1, &mut px);
+                            want += plain.run(&rays[l], runs[l].0, runs[l].1, &mut scalar[l]);
                             lanes_used += 1;
-                            lanes_stopped += (px[3] >= 0.99) as usize;
+                            lanes_stopped += (scalar[l][3] >= 0.99) as usize;
                         }
-                        assert_eq!(
-                            wide[l].map(f32::to_bits),
-                            px.map(f32::to_bits),
-                            "lane {l}, {opacity:?}, dt {dt}, {shading:?}"
-                        );
                     }
-                    assert_eq!(taken, want);
+                    assert_eq!(want.skipped, 0);
+                    for march in [&plain, &skipping] {
+                        let mut wide = start;
+                        let taken = unsafe { run8(march, &rays, runs.map(|r| r.0), runs.map(|r| r.1), &mut wide) };
+                        let mut lanes = start;
+                        let mut one_by_one = Taken::default();
+                        for l in 0..8 {
+                            if runs[l].0 <= runs[l].1 {
+                                one_by_one += march.run(&rays[l], runs[l].0, runs[l].1, &mut lanes[l]);
+                            }
+                        }
+                        for l in 0..8 {
+                            let bits = |px: [f32; 4]| px.map(f32::to_bits);
+                            let what =
+                                format!("lane {l}, {opacity:?}, dt {dt}, {shading:?}, skip {}", march.skip.is_some());
+                            assert_eq!(bits(wide[l]), bits(lanes[l]), "{what}");
+                            assert_eq!(bits(lanes[l]), bits(scalar[l]), "{what}");
+                        }
+                        assert_eq!(taken, one_by_one);
+                        assert_eq!(taken.samples + taken.skipped, want.samples);
+                        jumped += taken.skipped as usize;
+                    }
                 }
             }
         }
+        [lanes_used, lanes_stopped, jumped]
+    }
+
+    #[test]
+    fn eight_lanes_equal_the_scalar_march() {
+        if !available() {
+            return;
+        }
+        let (lo, hi) = ([32usize, 0, 16], [64usize, 32, 48]);
+        let (_, padded) = crate::brick::LeafBox { lo, hi }.padded();
+        let mut rng = Rng(0x9e3779b97f4a7c15);
+        // Noise, except for a constant slab where the gradient is zero and shading leaves
+        // samples unlit.
+        let slab = padded[0] * padded[1] * 12;
+        let data: Vec<f32> = (0..padded.iter().product::<usize>())
+            .map(|i| if i < slab { 1.3 } else { 0.05 + 3.0 * rng.next() })
+            .collect();
+        let [used, stopped, _] = eight_lanes_against_the_scalar_march(&data, lo, hi, 0x2545f4914f6cdd1d);
         // The rays exercised both ends: most meet the box, some are stopped by opacity.
-        assert!(lanes_used > 6000 && lanes_stopped > 300, "{lanes_used} lanes used, {lanes_stopped} stopped");
+        assert!(used > 6000 && stopped > 300, "{used} lanes used, {stopped} stopped");
+    }
+
+    /// The same on a smooth field with missing voxels, where whole macrocells are transparent
+    /// (below every transfer function's first point, or NaN) and rays jump over them.
+    #[test]
+    fn eight_lanes_equal_the_scalar_march_over_transparent_macrocells() {
+        if !available() {
+            return;
+        }
+        let (lo, hi) = ([8usize, 16, 0], [37usize, 40, 30]);
+        let (base, padded) = crate::brick::LeafBox { lo, hi }.padded();
+        let mut data = Vec::new();
+        for k in 0..padded[2] {
+            for j in 0..padded[1] {
+                for i in 0..padded[0] {
+                    let [x, y, z] = [i, j, k].map(|v| v as f32).map(|v| v - 1.0);
+                    let [x, y, z] = [x + base[0] as f32 + 1.0, y + base[1] as f32 + 1.0, z + base[2] as f32 + 1.0];
+                    let r = ((x - 22.0).powi(2) + (y - 28.0).powi(2) + (z - 15.0).powi(2)).sqrt();
+                    // A blob above 1.4 at the centre over 0.1 (hidden by every shape but the
+                    // first and the log ones), a hole of missing voxels off the centre.
+                    let v = 0.1 + 2.9 * (-r * r / 40.0).exp() + 0.01 * (0.3 * x + 0.2 * y).sin();
+                    let hole = (x - 12.0).abs() < 3.0 && (y - 30.0).abs() < 4.0;
+                    data.push(if hole { f32::NAN } else { v });
+                }
+            }
+        }
+        let [used, _, jumped] = eight_lanes_against_the_scalar_march(&data, lo, hi, 0x9e3779b97f4a7c15);
+        assert!(used > 6000 && jumped > 100_000, "{used} lanes used, {jumped} samples jumped");
     }
 
     /// Rays that graze a face (one direction component between 1e-7 and 1e-3) and cross its

@@ -55,7 +55,10 @@ impl TransferFunction {
         }
         if let Some([lo, hi]) = self.range {
             if !(lo.is_finite() && hi.is_finite() && lo < hi) {
-                return Err(Error::parameter(what, format!("range must have low < high, both finite, got ({lo}, {hi})")));
+                return Err(Error::parameter(
+                    what,
+                    format!("range must have low < high, both finite, got ({lo}, {hi})"),
+                ));
             }
         }
         if self.scale == Scale::Log && self.range.is_some_and(|[lo, _]| lo <= 0.0) {
@@ -294,12 +297,27 @@ impl Classifier {
     }
 
     /// True when the opacity is zero over the whole interval `[lo, hi]`: the maximum of a
-    /// piecewise-linear function lies at an end of the interval or at a control point inside it.
+    /// piecewise-linear function lies at an end of the interval or at a control point inside it
+    /// (where both its stored alpha and the alpha computed there, which may round above it,
+    /// must be zero).
     pub fn transparent(&self, lo: f32, hi: f32) -> bool {
         if self.alpha(lo) > 0.0 || self.alpha(hi) > 0.0 {
             return false;
         }
-        self.xs.iter().zip(&self.alphas).all(|(&x, &a)| !(lo <= x && x <= hi) || a == 0.0)
+        self.xs.iter().zip(&self.alphas).all(|(&x, &a)| !(lo <= x && x <= hi) || (a == 0.0 && !(self.alpha(x) > 0.0)))
+    }
+
+    /// True when every sample interpolated from voxels whose finite values lie in `[lo, hi]`
+    /// is transparent: the interval widened by the rounding of trilinear interpolation (a few
+    /// ulps of its largest magnitude; 2^-20 of it is more than twice that), then `transparent`.
+    /// An empty interval (lo > hi: no finite voxel) is transparent, since a sample that reads a
+    /// missing voxel is.
+    pub fn transparent_samples(&self, lo: f32, hi: f32) -> bool {
+        if !(lo <= hi) {
+            return true;
+        }
+        let pad = lo.abs().max(hi.abs()) * (1.0 / (1u32 << 20) as f32) + f32::MIN_POSITIVE;
+        self.transparent(lo - pad, hi + pad)
     }
 }
 

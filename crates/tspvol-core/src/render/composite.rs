@@ -24,6 +24,11 @@ impl Weigh for PartialImage {
 }
 
 impl PartialImage {
+    /// An image of `width * height` pixels of `fill` at `(x0, y0)`.
+    pub fn filled(x0: usize, y0: usize, width: usize, height: usize, fill: [f32; 4]) -> PartialImage {
+        PartialImage { x0, y0, width, height, pixels: vec![fill; width * height] }
+    }
+
     pub fn row(&self, y: usize) -> Option<&[[f32; 4]]> {
         (y >= self.y0 && y < self.y0 + self.height)
             .then(|| &self.pixels[(y - self.y0) * self.width..(y - self.y0 + 1) * self.width])

@@ -1,6 +1,7 @@
 //! The renderer's one cache and what it holds: bricks under (leaf, step), partial images under
-//! (settings hash, node, representation, span), both weighed by the same byte budget. An image
-//! is reused only under the settings it was made with: their hash is part of its key.
+//! (settings hash, node, representation, span), whole frames under (settings hash, the keys of
+//! their items), all weighed by the same byte budget. An image is
+//! reused only under the settings it was made with: their hash is part of its key.
 
 use std::collections::hash_map::DefaultHasher;
 use std::hash::{Hash, Hasher};
@@ -71,11 +72,17 @@ pub(super) enum CacheKey {
         a: u32,
         b: u32,
     },
+    /// A whole frame (straight alpha) of the items whose keys `items` hashes.
+    Frame {
+        settings: u64,
+        items: u64,
+    },
 }
 
 pub(super) enum Cached {
     Brick(CachedBrick),
     Image(PartialImage),
+    Frame(Vec<f32>),
 }
 
 /// A brick in the cache, with its macrocells (computed once, when it is read) and the
@@ -108,6 +115,7 @@ impl Weigh for Cached {
             // The distances take a byte a macrocell.
             Cached::Brick(b) => b.brick.bytes() + b.cells.bytes() + b.cells.len(),
             Cached::Image(i) => i.bytes(),
+            Cached::Frame(f) => f.len() * std::mem::size_of::<f32>(),
         }
     }
 }

@@ -165,7 +165,7 @@ impl Renderer {
         self.settings = settings;
         self.prepared = prepared;
         self.lock_cache().retain(|k| match k {
-            CacheKey::Image { settings, .. } => *settings == key,
+            CacheKey::Image { settings, .. } | CacheKey::Frame { settings, .. } => *settings == key,
             CacheKey::Brick { .. } => true,
         });
         Ok(())
@@ -289,6 +289,26 @@ impl Renderer {
 
         let render_start = Instant::now();
         let keys: Vec<CacheKey> = visible.iter().map(|item| self.image_key(item)).collect();
+        // Frames that can reuse images (a tolerance above zero) are kept: the whole selection
+        // unchanged is the frame made last time. (Composites of subtrees, kept under the keys
+        // of their items so that a frame would cost what changed, did not pay: over the shock
+        // at temporal tolerance 0.01 a step changes items all over the tree, so most subtrees
+        // were composited again, and the extra passes cost more than they saved.)
+        let reusing = ts > 0.0 || tt > 0.0;
+        let frame_key = CacheKey::Frame { settings: p.key, items: hash_keys(&keys) };
+        if reusing {
+            let kept = self.lock_cache().get(&frame_key);
+            if let Some(frame) = kept {
+                let Cached::Frame(image) = frame.as_ref() else { unreachable!("frame keys hold frames") };
+                stats.images_reused = visible.len() as u64;
+                stats.cache_hits = stats.images_reused;
+                stats.render_ms = ms_since(render_start);
+                let image = image.clone();
+                stats.cache_bytes = self.lock_cache().used() as u64;
+                stats.ms = ms_since(start);
+                return Ok(Frame { width: p.view.width, height: p.view.height, image, stats });
+            }
+        }
         let mut images: Vec<Option<Arc<Cached>>> = {
             let mut cache = self.lock_cache();
             keys.iter().map(|k| cache.get(k)).collect()
@@ -306,8 +326,9 @@ impl Renderer {
                 cache.insert(keys[i], image.clone());
                 images[i] = Some(image);
             }
-            stats.cache_bytes = cache.used() as u64;
         }
+        let images: Vec<Arc<Cached>> =
+            images.into_iter().map(|i| i.expect("every visible item has an image by now")).collect();
         stats.images_rendered = missing.len() as u64;
         stats.samples = counters.samples.load(Ordering::Relaxed);
         stats.samples_skipped = counters.skipped.load(Ordering::Relaxed);
@@ -318,13 +339,7 @@ impl Renderer {
         stats.render_ms = ms_since(render_start);
 
         let composite_start = Instant::now();
-        let partials: Vec<&PartialImage> = images
-            .iter()
-            .map(|c| match c.as_deref() {
-                Some(Cached::Image(img)) => img,
-                _ => unreachable!("every visible item has an image by now"),
-            })
-            .collect();
+        let partials: Vec<&PartialImage> = images.iter().map(|c| image_of(c)).collect();
         let image = if mip {
             let mut pixels = vec![[NO_SAMPLE, 0.0, 0.0, 0.0]; p.view.width * p.view.height];
             maximum(&mut pixels, p.view.width, &partials);
@@ -334,6 +349,10 @@ impl Renderer {
             composite(&mut pixels, p.view.width, &partials);
             straight_alpha(pixels)
         };
+        if reusing {
+            self.lock_cache().insert(frame_key, Arc::new(Cached::Frame(image.clone())));
+        }
+        stats.cache_bytes = self.lock_cache().used() as u64;
         stats.composite_ms = ms_since(composite_start);
         stats.ms = ms_since(start);
         Ok(Frame { width: p.view.width, height: p.view.height, image, stats })
@@ -400,7 +419,7 @@ impl Renderer {
         let (width, height) = (x1.saturating_sub(x0), y1.saturating_sub(y0));
         let mip = self.settings.mode == Mode::Mip;
         let empty = if mip { [NO_SAMPLE, 0.0, 0.0, 0.0] } else { [0.0; 4] };
-        let mut image = PartialImage { x0, y0, width, height, pixels: vec![empty; width * height] };
+        let mut image = PartialImage::filled(x0, y0, width, height, empty);
         if width == 0 || height == 0 {
             return Ok(image);
         }
@@ -496,6 +515,21 @@ impl Renderer {
         }
         Ok(image)
     }
+}
+
+fn image_of(c: &Cached) -> &PartialImage {
+    match c {
+        Cached::Image(img) => img,
+        _ => unreachable!("image keys hold images"),
+    }
+}
+
+/// One hash of a run of cache keys, in order.
+fn hash_keys(keys: &[CacheKey]) -> u64 {
+    use std::hash::{Hash, Hasher};
+    let mut h = std::collections::hash_map::DefaultHasher::new();
+    keys.hash(&mut h);
+    h.finish()
 }
 
 #[derive(Default)]
@@ -651,6 +685,27 @@ mod tests {
                 Renderer::new(tree.clone(), series.clone(), settings(&tree, None, 30.0, false), 1 << 28, None).unwrap();
             let b = cold.render(t, 0.01, 0.05).unwrap();
             assert_eq!(a.image, b.image);
+        }
+    }
+
+    /// A frame that may reuse images and whose selection has not changed is the one made
+    /// before, bit for bit, rendering nothing; the first is the frame of tolerance 0.
+    #[test]
+    fn a_kept_frame_is_the_frame_made_before() {
+        let (tree, series) = setup([20, 12, 10], 5);
+        for (fov, mode) in [(None, Mode::Composite), (Some(30.0), Mode::Mip)] {
+            let s = RenderSettings { mode, ..settings(&tree, fov, 30.0, true) };
+            let exact = Renderer::new(tree.clone(), series.clone(), s.clone(), 1 << 28, None).unwrap();
+            let kept = Renderer::new(tree.clone(), series.clone(), s, 1 << 28, None).unwrap();
+            for t in 0..5 {
+                // A temporal tolerance no error reaches: the same items as tolerance 0.
+                let (flat, by_subtree) = (exact.render(t, 0.0, 0.0).unwrap(), kept.render(t, 0.0, 1e-30).unwrap());
+                assert_eq!(flat.stats.images_rendered, by_subtree.stats.images_rendered);
+                assert_eq!(flat.image, by_subtree.image, "step {t}, {mode:?}");
+                let again = kept.render(t, 0.0, 1e-30).unwrap();
+                assert_eq!(again.image, by_subtree.image);
+                assert_eq!((again.stats.images_rendered, again.stats.samples), (0, 0));
+            }
         }
     }
 

@@ -43,7 +43,7 @@ fn main() {
         mode: tspvol_core::render::Mode::Composite,
     };
     let mut best = vec![f64::INFINITY; steps];
-    let mut parts = [0.0f64; 4];
+    let mut parts = [0.0f64; 5];
     let mut r = Renderer::new(tree.clone(), bricks.clone(), settings(24.0), 1 << 30, None).unwrap();
     for t in 0..steps {
         r.render(t as i64, 0.0, 0.0).unwrap();
@@ -58,7 +58,8 @@ fn main() {
             *b = b.min(cpu_ms() - start);
             if t > 0 {
                 let s = &f.stats;
-                for (p, v) in parts.iter_mut().zip([s.traverse_ms, s.render_ms, s.composite_ms, s.ms]) {
+                let counts = [s.traverse_ms, s.render_ms, s.composite_ms, s.ms, s.images_rendered as f64];
+                for (p, v) in parts.iter_mut().zip(counts) {
                     *p += v / ((steps - 1) * rounds) as f64;
                 }
             }
@@ -67,8 +68,8 @@ fn main() {
     let mean = best[1..].iter().sum::<f64>() / (steps - 1) as f64;
     println!("tt {tt}: mean {mean:.2} CPU ms per frame after the first (best of {rounds} rounds)");
     println!(
-        "  mean wall ms: traverse {:.2}, render {:.2}, composite {:.2}, frame {:.2}",
-        parts[0], parts[1], parts[2], parts[3]
+        "  mean wall ms: traverse {:.2}, render {:.2}, composite {:.2}, frame {:.2}; images rendered {:.1}",
+        parts[0], parts[1], parts[2], parts[3], parts[4]
     );
 }
 

@@ -487,23 +487,27 @@ impl Renderer {
                     .map(|(pair, out)| {
                         let y = y0 + 2 * pair;
                         let mut samples = Taken::default();
-                        let tiled = if out.len() == 2 * width { width / 4 * 4 } else { 0 };
-                        let (top, bottom) = out.split_at_mut(width.min(out.len()));
-                        for q in (0..tiled).step_by(4) {
-                            let rays: [_; 8] = std::array::from_fn(|l| p.view.ray(x0 + q + l % 4, y + l / 4));
-                            let (k0, k1) = bounds.samples8(&rays, p.dt);
-                            let mut acc: [[f32; 4]; 8] =
-                                std::array::from_fn(|l| if l < 4 { top[q + l] } else { bottom[q + l - 4] });
-                            samples += march.run8(&rays, k0, k1, &mut acc);
-                            top[q..q + 4].copy_from_slice(&acc[..4]);
-                            bottom[q..q + 4].copy_from_slice(&acc[4..]);
-                        }
-                        for (dy, row) in [top, bottom].into_iter().enumerate() {
-                            for (col, px) in row.iter_mut().enumerate().skip(tiled) {
-                                let ray = p.view.ray(x0 + col, y + dy);
-                                if let Some((k0, k1)) = bounds.samples(&ray, p.dt) {
-                                    samples += march.run(&ray, k0, k1, px);
+                        let rows = out.len() / width;
+                        // The last tile of a row, and the tiles of a last single row, are partial:
+                        // their lanes beyond the image march an empty run.
+                        let inside = |q: usize, l: usize| q + l % 4 < width && l / 4 < rows;
+                        for q in (0..width).step_by(4) {
+                            let rays: [_; 8] = std::array::from_fn(|l| {
+                                let l = if inside(q, l) { l } else { 0 };
+                                p.view.ray(x0 + q + l % 4, y + l / 4)
+                            });
+                            let (mut k0, mut k1) = bounds.samples8(&rays, p.dt);
+                            let mut acc = [[0.0f32; 4]; 8];
+                            for l in 0..8 {
+                                if inside(q, l) {
+                                    acc[l] = out[(l / 4) * width + q + l % 4];
+                                } else {
+                                    (k0[l], k1[l]) = (1, 0);
                                 }
+                            }
+                            samples += march.run8(&rays, k0, k1, &mut acc);
+                            for l in (0..8).filter(|&l| inside(q, l)) {
+                                out[(l / 4) * width + q + l % 4] = acc[l];
                             }
                         }
                         samples
@@ -556,11 +560,18 @@ mod tests {
     use crate::volume::{Grid, MemorySeries};
 
     fn setup(dims: [usize; 3], steps: usize) -> (Arc<Tree>, Arc<dyn BrickSource>) {
+        setup_moving(dims, steps, 0)
+    }
+
+    /// The field of `setup`, moving over time only where x >= `still` (the rest is the same at
+    /// every step).
+    fn setup_moving(dims: [usize; 3], steps: usize, still: usize) -> (Arc<Tree>, Arc<dyn BrickSource>) {
         let mut data = Vec::new();
         for t in 0..steps {
             for z in 0..dims[2] {
                 for y in 0..dims[1] {
                     for x in 0..dims[0] {
+                        let t = if x < still { 0 } else { t };
                         let (fx, fy, fz) = (x as f32 * 0.3, y as f32 * 0.4, z as f32 * 0.25 + t as f32 * 0.2);
                         data.push(1.5 + fx.sin() * fy.cos() + 0.5 * fz.sin());
                     }
@@ -674,17 +685,25 @@ mod tests {
         assert!(jumped > 10_000, "{jumped} samples jumped");
     }
 
+    /// Whatever a renderer kept from earlier steps (images, frames), a step's frame is the
+    /// frame of a renderer that kept nothing, bit for bit; on an odd image size (partial tiles).
     #[test]
     fn warm_cache_gives_the_same_pixels_as_a_cold_one() {
-        let (tree, series) = setup([20, 12, 10], 5);
-        let warm =
-            Renderer::new(tree.clone(), series.clone(), settings(&tree, None, 30.0, false), 1 << 28, None).unwrap();
-        for t in 0..5 {
-            let a = warm.render(t, 0.01, 0.05).unwrap();
-            let cold =
+        let (tree, series) = setup_moving([40, 24, 20], 16, 24);
+        for (ts, tt) in [(0.01, 0.05), (0.0, 0.02)] {
+            let warm =
                 Renderer::new(tree.clone(), series.clone(), settings(&tree, None, 30.0, false), 1 << 28, None).unwrap();
-            let b = cold.render(t, 0.01, 0.05).unwrap();
-            assert_eq!(a.image, b.image);
+            let mut reused = 0;
+            for t in 0..16 {
+                let a = warm.render(t, ts, tt).unwrap();
+                let cold =
+                    Renderer::new(tree.clone(), series.clone(), settings(&tree, None, 30.0, false), 1 << 28, None)
+                        .unwrap();
+                let b = cold.render(t, ts, tt).unwrap();
+                assert_eq!(a.image, b.image, "step {t}, tolerances {ts} {tt}");
+                reused += a.stats.images_reused;
+            }
+            assert!(reused > 0, "no image reused");
         }
     }
 

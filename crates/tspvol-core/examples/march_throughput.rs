@@ -7,7 +7,8 @@ use tspvol_core::render::{Ray, Scale, TransferFunction};
 use tspvol_core::volume::VoxelBlock;
 
 fn main() {
-    let n = 34usize;
+    // A 32^3 brick and its ghosts: one voxel below, two above (the gradient reads them).
+    let n = 35usize;
     let data: Vec<f32> = (0..n * n * n)
         .map(|i| {
             let (x, y, z) = ((i % n) as f32, ((i / n) % n) as f32, (i / n / n) as f32);
@@ -25,10 +26,11 @@ fn main() {
         unit: None,
     };
     let classifier = tf.classifier([lo, hi], 0.5).unwrap();
+    let shading = std::env::args().nth(1).is_some_and(|a| a == "shading").then(tspvol_core::render::Shading::default);
     let march = March {
         block,
         classifier: &classifier,
-        shading: None,
+        shading: shading.as_ref(),
         inv_spacing: [1.0; 3],
         dt: 0.5,
         termination: 0.999999,

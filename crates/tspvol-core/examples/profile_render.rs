@@ -5,7 +5,7 @@
 //! `sparse` (the field's structure ((f - 0.5) / 3)^4, opacity zero over the lowest fifth of the
 //! range then linear to 0.1 per voxel, step 1, as `benchmarks/speed.py`'s sparse frame):
 //! `cargo run --release --example profile_render -p tspvol-core -- [frames] [shading] [brick]
-//! [dense|sparse] [n]`.
+//! [dense|sparse] [n] [image side] [fov]` (fov in degrees: perspective).
 
 use std::sync::Arc;
 
@@ -21,6 +21,8 @@ fn main() {
     let brick = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(32);
     let sparse = args.get(4).is_some_and(|s| s == "sparse");
     let n: usize = args.get(5).and_then(|s| s.parse().ok()).unwrap_or(256);
+    let side: usize = args.get(6).and_then(|s| s.parse().ok()).unwrap_or(512);
+    let fov: Option<f64> = args.get(7).and_then(|s| s.parse().ok());
     let dims = [n, n, n];
     let scale = 256.0 / n as f32;
     let mut data = Vec::with_capacity(dims.iter().product());
@@ -45,9 +47,9 @@ fn main() {
         vec![[lo + 0.02 * (hi - lo), 0.0], [hi, 3.0 / diagonal]]
     };
     let settings = RenderSettings {
-        width: 512,
-        height: 512,
-        camera: Camera::orbit(&tree.grid, 24.0, 20.0, 1.0, None).unwrap(),
+        width: side,
+        height: side,
+        camera: Camera::orbit(&tree.grid, 24.0, 20.0, 1.0, fov).unwrap(),
         transfer: TransferFunction {
             colors: (0..256).map(|i| i as f32 / 255.0).map(|u| [u * u, 1.0 - u, 0.5 + 0.5 * (6.0 * u).sin()]).collect(),
             range: Some([lo, hi]),
@@ -68,7 +70,7 @@ fn main() {
     let mut best = f64::INFINITY;
     let (mut samples, mut skipped) = (0, 0);
     for i in 0..frames {
-        let camera = Camera::orbit(&tree.grid, 25.0 + 0.5 * i as f64, 20.0, 1.0, None).unwrap();
+        let camera = Camera::orbit(&tree.grid, 25.0 + 0.5 * i as f64, 20.0, 1.0, fov).unwrap();
         renderer.set_settings(RenderSettings { camera, ..settings.clone() }).unwrap();
         let f = renderer.render(0, 0.0, 0.0).unwrap();
         best = best.min(f.stats.ms);

@@ -236,6 +236,38 @@ impl View {
         }
     }
 
+    /// `ray` of pixel (x + l % 4, y + l / 4) in lane l: the rays of a tile of 4 x 2 pixels
+    /// (pixels beyond the image included), eight at once where the CPU has AVX.
+    #[inline]
+    pub fn rays8(&self, x: usize, y: usize) -> [Ray; 8] {
+        #[cfg(target_arch = "x86_64")]
+        if self.perspective && std::is_x86_feature_detected!("avx") {
+            // SAFETY: the CPU has AVX.
+            return unsafe { self.rays8_avx(x, y) };
+        }
+        std::array::from_fn(|l| self.ray(x + l % 4, y + l / 4))
+    }
+
+    /// `rays8` for a perspective view: `ray`'s arithmetic lane by lane, in loops over the lanes
+    /// that compile to four-wide square roots and divisions (correctly rounded, so the same
+    /// bits), where one ray at a time waits on each.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx")]
+    unsafe fn rays8_avx(&self, x: usize, y: usize) -> [Ray; 8] {
+        let [base, dx, dy] = &self.pixel;
+        let fx: [f64; 8] = std::array::from_fn(|l| (x + l % 4) as f64);
+        let fy: [f64; 8] = std::array::from_fn(|l| (y + l / 4) as f64);
+        let v: [[f64; 8]; 3] = std::array::from_fn(|a| std::array::from_fn(|l| base[a] + fx[l] * dx[a] + fy[l] * dy[a]));
+        let inv: [f64; 8] =
+            std::array::from_fn(|l| 1.0 / (v[0][l] * v[0][l] + v[1][l] * v[1][l] + v[2][l] * v[2][l]).sqrt());
+        let dir: [[f64; 8]; 3] = std::array::from_fn(|a| std::array::from_fn(|l| v[a][l] * inv[l]));
+        std::array::from_fn(|l| Ray {
+            origin: self.eye,
+            dir: std::array::from_fn(|a| (dir[a][l] * self.inv_spacing[a]) as f32),
+            world_dir: std::array::from_fn(|a| dir[a][l] as f32),
+        })
+    }
+
     /// Continuous pixel coordinates of a world point (pixel x spans [x, x + 1)), or None when
     /// the point is not in front of a perspective eye.
     pub fn project(&self, p: [f64; 3]) -> Option<[f64; 2]> {
@@ -299,6 +331,22 @@ impl View {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn tiles_of_rays_are_the_rays_one_by_one() {
+        let grid = Grid::new([30, 20, 10], [1.0, 0.7, 1.3], [2.0, -1.0, 0.5]).unwrap();
+        for fov in [None, Some(35.0)] {
+            let view = View::new(&Camera::orbit(&grid, 33.0, 21.0, 1.2, fov).unwrap(), &grid, 37, 29).unwrap();
+            for (x, y) in [(0, 0), (12, 7), (36, 28)] {
+                let tile = view.rays8(x, y);
+                for (l, ray) in tile.iter().enumerate() {
+                    let one = view.ray(x + l % 4, y + l / 4);
+                    let bits = |r: &Ray| [r.origin, r.dir, r.world_dir].map(|v| v.map(f32::to_bits));
+                    assert_eq!(bits(ray), bits(&one), "pixel {} {}, fov {fov:?}", x + l % 4, y + l / 4);
+                }
+            }
+        }
+    }
 
     fn grid() -> Grid {
         Grid::new([11, 21, 31], [1.0, 0.5, 2.0], [1.0, 2.0, 3.0]).unwrap()

@@ -492,10 +492,7 @@ impl Renderer {
                         // their lanes beyond the image march an empty run.
                         let inside = |q: usize, l: usize| q + l % 4 < width && l / 4 < rows;
                         for q in (0..width).step_by(4) {
-                            let rays: [_; 8] = std::array::from_fn(|l| {
-                                let l = if inside(q, l) { l } else { 0 };
-                                p.view.ray(x0 + q + l % 4, y + l / 4)
-                            });
+                            let rays = p.view.rays8(x0 + q, y);
                             let (mut k0, mut k1) = bounds.samples8(&rays, p.dt);
                             let mut acc = [[0.0f32; 4]; 8];
                             for l in 0..8 {

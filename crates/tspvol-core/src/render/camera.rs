@@ -257,7 +257,8 @@ impl View {
         let [base, dx, dy] = &self.pixel;
         let fx: [f64; 8] = std::array::from_fn(|l| (x + l % 4) as f64);
         let fy: [f64; 8] = std::array::from_fn(|l| (y + l / 4) as f64);
-        let v: [[f64; 8]; 3] = std::array::from_fn(|a| std::array::from_fn(|l| base[a] + fx[l] * dx[a] + fy[l] * dy[a]));
+        let v: [[f64; 8]; 3] =
+            std::array::from_fn(|a| std::array::from_fn(|l| base[a] + fx[l] * dx[a] + fy[l] * dy[a]));
         let inv: [f64; 8] =
             std::array::from_fn(|l| 1.0 / (v[0][l] * v[0][l] + v[1][l] * v[1][l] + v[2][l] * v[2][l]).sqrt());
         let dir: [[f64; 8]; 3] = std::array::from_fn(|a| std::array::from_fn(|l| v[a][l] * inv[l]));

@@ -403,38 +403,40 @@ unsafe fn run8_shaped<
     // functions cannot be inlined always) it took a third of a shaded frame.
     // SAFETY (of its loads): every lane's cell has a voxel below and two above it in each axis
     // inside the block, as for the interpolation.
-    let gradient = |o: &[i32; 8], frac: [__m256; 3], rows: [(__m256, __m256); 4]| -> [__m256; 3] {
-        let (sy, sz) = (sy as isize, sz as isize);
-        let [tx, ty, tz] = frac;
-        let pairs = |shift: isize| gather_pairs(data, o, shift);
-        let half = _mm256_set1_ps(0.5);
-        let difference = |planes: [__m256; 4], t: __m256| {
-            let [below, at, above, beyond] = planes;
-            _mm256_mul_ps(half, _mm256_sub_ps(lerp(above, beyond, t), lerp(below, at, t)))
+    let gradient =
+        |o: &[i32; 8], frac: [__m256; 3], rows: [(__m256, __m256); 4], quads: &[[__m256; 4]; 4]| -> [__m256; 3] {
+            let (sy, sz) = (sy as isize, sz as isize);
+            let [tx, ty, tz] = frac;
+            let pairs = |shift: isize| gather_pairs(data, o, shift);
+            let half = _mm256_set1_ps(0.5);
+            let difference = |planes: [__m256; 4], t: __m256| {
+                let [below, at, above, beyond] = planes;
+                _mm256_mul_ps(half, _mm256_sub_ps(lerp(above, beyond, t), lerp(below, at, t)))
+            };
+            // `VoxelBlock::gradient`'s `plane`: across axis a (fraction ta), then axis b (tb), from
+            // the corners at 0, +a, +b, +a+b.
+            let plane = |c00, ca, cb, cab, ta, tb| lerp(lerp(c00, ca, ta), lerp(cb, cab, ta), tb);
+            // x (a = y, b = z): planes at x - 1 ..= x + 2; each of the four (y, z) corners is four
+            // neighbours along x, one 16-byte load a lane (which the interpolation read its rows from).
+            let [c00, c10, c01, c11] = *quads;
+            let gx = difference(std::array::from_fn(|j| plane(c00[j], c10[j], c01[j], c11[j], ty, tz)), tx);
+            // y (a = z, b = x): planes at y - 1 ..= y + 2, from the x pairs at z and z + 1.
+            let plane_y = |(z0, z1): ((__m256, __m256), (__m256, __m256))| plane(z0.0, z1.0, z0.1, z1.1, tz, tx);
+            let [r00, r10, r01, r11] = rows;
+            let gy = difference(
+                [(pairs(-sy), pairs(sz - sy)), (r00, r01), (r10, r11), (pairs(2 * sy), pairs(2 * sy + sz))]
+                    .map(plane_y),
+                ty,
+            );
+            // z (a = x, b = y): planes at z - 1 ..= z + 2, from the x pairs at y and y + 1.
+            let plane_z = |(y0, y1): ((__m256, __m256), (__m256, __m256))| plane(y0.0, y0.1, y1.0, y1.1, tx, ty);
+            let gz = difference(
+                [(pairs(-sz), pairs(sy - sz)), (r00, r10), (r01, r11), (pairs(2 * sz), pairs(2 * sz + sy))]
+                    .map(plane_z),
+                tz,
+            );
+            [gx, gy, gz]
         };
-        // `VoxelBlock::gradient`'s `plane`: across axis a (fraction ta), then axis b (tb), from
-        // the corners at 0, +a, +b, +a+b.
-        let plane = |c00, ca, cb, cab, ta, tb| lerp(lerp(c00, ca, ta), lerp(cb, cab, ta), tb);
-        // x (a = y, b = z): planes at x - 1 ..= x + 2; each of the four (y, z) corners is four
-        // neighbours along x, one 16-byte load a lane.
-        let corner = |shift: isize| gather_quads(data, o, shift - 1);
-        let (c00, c10, c01, c11) = (corner(0), corner(sy), corner(sz), corner(sy + sz));
-        let gx = difference(std::array::from_fn(|j| plane(c00[j], c10[j], c01[j], c11[j], ty, tz)), tx);
-        // y (a = z, b = x): planes at y - 1 ..= y + 2, from the x pairs at z and z + 1.
-        let plane_y = |(z0, z1): ((__m256, __m256), (__m256, __m256))| plane(z0.0, z1.0, z0.1, z1.1, tz, tx);
-        let [r00, r10, r01, r11] = rows;
-        let gy = difference(
-            [(pairs(-sy), pairs(sz - sy)), (r00, r01), (r10, r11), (pairs(2 * sy), pairs(2 * sy + sz))].map(plane_y),
-            ty,
-        );
-        // z (a = x, b = y): planes at z - 1 ..= z + 2, from the x pairs at y and y + 1.
-        let plane_z = |(y0, y1): ((__m256, __m256), (__m256, __m256))| plane(y0.0, y0.1, y1.0, y1.1, tx, ty);
-        let gz = difference(
-            [(pairs(-sz), pairs(sy - sz)), (r00, r10), (r01, r11), (pairs(2 * sz), pairs(2 * sz + sy))].map(plane_z),
-            tz,
-        );
-        [gx, gy, gz]
-    };
 
     // `Skip::jump`'s constants: per axis the direction's sign and 1 / |component|, the
     // macrocells' origin and strides, the slack.
@@ -541,11 +543,17 @@ unsafe fn run8_shaped<
         // Each row's pair is used as soon as it is loaded; a shaded march keeps them for the
         // gradient, whose y and z differences have them as middle planes.
         let mut rows = [(one, one); 4];
+        let mut quads = [[one; 4]; 4];
         let mut row = |i: usize| {
-            let (v0, v1) = gather_pairs(data, &o, [0, sy, sz, sy + sz][i] as isize);
-            if SHADED {
-                rows[i] = (v0, v1);
-            }
+            let shift = [0, sy, sz, sy + sz][i] as isize;
+            let (v0, v1) = if SHADED {
+                // The four neighbours along x, for the gradient too.
+                quads[i] = gather_quads(data, &o, shift - 1);
+                rows[i] = (quads[i][1], quads[i][2]);
+                rows[i]
+            } else {
+                gather_pairs(data, &o, shift)
+            };
             _mm256_fmadd_ps(v1, tx, _mm256_mul_ps(v0, ux))
         };
         let (r0, r1, r2, r3) = (row(0), row(1), row(2), row(3));
@@ -562,7 +570,7 @@ unsafe fn run8_shaped<
         }
         let mut s = colour::<LOG, CORRECTION>(&wide, value, alpha);
         if let (true, Some(shading)) = (SHADED, march.shading) {
-            let g = gradient(&o, frac, rows);
+            let g = gradient(&o, frac, rows, &quads);
             let g: [__m256; 3] = std::array::from_fn(|a| _mm256_mul_ps(g[a], inv_spacing[a]));
             s = shade(shading, s, g, &view);
         }

@@ -120,7 +120,8 @@ def test_mip_at_tolerance_zero_equals_the_reference_mip(field, fov):
         frame, ref = r.render(t), r.render_reference(t)
         assert_not_blank(ref)
         assert max_diff(frame, ref) <= TOL
-        assert frame.stats["samples"] == ref.stats["samples"]
+        # Samples in macrocells whose largest value is below the maximum so far are passed over.
+        assert frame.stats["samples"] + frame.stats["samples_skipped"] == ref.stats["samples"]
         assert frame.stats["items_skipped"] == 0  # a maximum needs every sample
 
 

@@ -35,6 +35,7 @@ fn main() {
         dt: 0.5,
         termination: 0.999999,
         skip: None,
+        ceilings: None,
     };
     let d = [0.3f32, 0.2, 0.93];
     let len = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();

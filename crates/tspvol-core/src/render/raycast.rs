@@ -9,6 +9,7 @@
 
 use super::camera::Ray;
 use super::transfer::{Classifier, Shading};
+use crate::brick::macrocell::Macrocells;
 use crate::volume::VoxelBlock;
 
 #[inline(always)]
@@ -140,6 +141,9 @@ pub struct March<'a> {
     pub termination: f32,
     /// The block's transparent macrocells, or None to interpolate every sample.
     pub skip: Option<Skip<'a>>,
+    /// For maximum intensity projection: the block's macrocells, whose largest values bound
+    /// what a sample in them can add to a ray's maximum (None: every sample is interpolated).
+    pub ceilings: Option<&'a Macrocells>,
 }
 
 /// Samples a march took: `samples` interpolated and classified, `skipped` jumped over in
@@ -326,16 +330,62 @@ fn floor(x: f32) -> i32 {
 impl March<'_> {
     /// Maximum intensity projection: folds the values of samples `k0..=k1` into `max` (NaN
     /// samples, whose stencil reads a missing voxel, are left out); returns the samples taken.
+    /// With `ceilings`, a sample in a macrocell whose largest value (widened by the
+    /// interpolation's rounding) is not above the maximum so far cannot raise it and is
+    /// skipped uninterpolated.
     #[inline]
-    pub fn run_max(&self, ray: &Ray, k0: i32, k1: i32, max: &mut f32) -> u64 {
+    pub fn run_max(&self, ray: &Ray, k0: i32, k1: i32, max: &mut f32) -> Taken {
         let (block, dt) = (self.block, self.dt);
         let mut m = *max;
+        let mut skipped = 0;
         for k in k0..=k1 {
-            // f32::max ignores a NaN operand.
-            m = m.max(block.value(position(ray, k, dt)));
+            let p = position(ray, k, dt);
+            if let Some(cells) = self.ceilings {
+                if !(ceiling(cells, p.map(floor)) > m) {
+                    skipped += 1;
+                    continue;
+                }
+            }
+            let v = block.value(p);
+            // Written so that a NaN value is left out, and as the eight-lane march compares.
+            if v > m {
+                m = v;
+            }
         }
         *max = m;
-        (k1 - k0 + 1).max(0) as u64
+        let taken = (k1 - k0 + 1).max(0) as u64;
+        Taken { samples: taken - skipped, skipped }
+    }
+}
+
+/// Ceilings widen a macrocell's largest value by 2^-20 of its magnitude (and the smallest
+/// normal), as `Classifier::transparent_samples` widens an interval: no interpolated value
+/// of its voxels is above that.
+pub(super) const CEILING_PAD: f32 = 1.0 / (1u32 << 20) as f32;
+
+/// The widened largest value of the macrocell of a sample in cell `cell` (NaN, never above
+/// anything, where the macrocell has no finite voxel: its samples are all NaN).
+#[inline(always)]
+pub(super) fn ceiling(cells: &Macrocells, cell: [i32; 3]) -> f32 {
+    let m: [i32; 3] = std::array::from_fn(|a| (cell[a] - cells.origin[a]) >> 2);
+    debug_assert!((0..3).all(|a| m[a] >= 0 && (m[a] as usize) < cells.dims[a]), "cell {cell:?} outside the block");
+    let i = (m[2] as usize * cells.dims[1] + m[1] as usize) * cells.dims[0] + m[0] as usize;
+    // SAFETY: samples lie in the block's own box, whose cells are the macrocells'.
+    let hi = unsafe { cells.ranges.get_unchecked(i)[1] };
+    hi + hi.abs() * CEILING_PAD + f32::MIN_POSITIVE
+}
+
+impl March<'_> {
+    /// `run_max` for eight rays (`max[l]` the maximum so far of lane l), eight lanes at once
+    /// where the CPU has AVX2: the same maxima bit for bit and the same counts.
+    #[inline]
+    pub fn run_max8(&self, rays: &[Ray; 8], k0: [i32; 8], k1: [i32; 8], max: &mut [f32; 8]) -> Taken {
+        #[cfg(target_arch = "x86_64")]
+        if super::simd::available() {
+            // SAFETY: the CPU has AVX2, and the runs are `OwnedBox::samples` of this block's box.
+            return unsafe { super::simd::max8(self, rays, k0, k1, max) };
+        }
+        (0..8).map(|l| self.run_max(&rays[l], k0[l], k1[l], &mut max[l])).sum()
     }
 }
 
@@ -492,6 +542,7 @@ mod tests {
                 dt: 0.5,
                 termination: 0.999,
                 skip: None,
+                ceilings: None,
             };
             let mut used = 0;
             for i in 0..50 {

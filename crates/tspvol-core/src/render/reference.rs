@@ -41,6 +41,7 @@ pub fn render_reference(
         dt,
         termination,
         skip: None,
+        ceilings: None,
     };
     let empty = match mode {
         Mode::Composite => [0.0f32; 4],
@@ -57,7 +58,7 @@ pub fn render_reference(
                 if let Some((k0, k1)) = bounds.samples(&ray, dt) {
                     samples += match mode {
                         Mode::Composite => march.run(&ray, k0, k1, px).samples,
-                        Mode::Mip => march.run_max(&ray, k0, k1, &mut px[0]),
+                        Mode::Mip => march.run_max(&ray, k0, k1, &mut px[0]).samples,
                     };
                 }
             }

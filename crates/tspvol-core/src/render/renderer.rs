@@ -406,6 +406,7 @@ impl Renderer {
             dt: p.dt,
             termination: p.termination,
             skip,
+            ceilings: None,
         }
     }
 
@@ -450,23 +451,26 @@ impl Renderer {
             Kind::Data if mip => {
                 let cached = self.brick(node.leaf as usize, item.a as usize, counters)?;
                 let Cached::Brick(entry) = cached.as_ref() else { unreachable!("brick keys hold bricks") };
-                let march = self.march(&entry.brick, None);
-                let samples: u64 = image
-                    .pixels
-                    .par_chunks_mut(width)
-                    .enumerate()
-                    .map(|(row, out)| {
-                        let mut samples = 0;
-                        for (col, px) in out.iter_mut().enumerate() {
-                            let ray = p.view.ray(x0 + col, y0 + row);
-                            if let Some((k0, k1)) = bounds.samples(&ray, p.dt) {
-                                samples += march.run_max(&ray, k0, k1, &mut px[0]);
-                            }
+                // Samples whose macrocell cannot raise the maximum so far are passed over.
+                let march = March { ceilings: self.skipping.then_some(&entry.cells), ..self.march(&entry.brick, None) };
+                let taken: Taken = tiles(&mut image.pixels, width, |q, y, out, rows| {
+                    let inside = |l: usize| q + l % 4 < width && l / 4 < rows;
+                    let rays = p.view.rays8(x0 + q, y0 + y);
+                    let (mut k0, mut k1) = bounds.samples8(&rays, p.dt);
+                    let mut max = [NO_SAMPLE; 8];
+                    for l in 0..8 {
+                        if !inside(l) {
+                            (k0[l], k1[l]) = (1, 0);
                         }
-                        samples
-                    })
-                    .sum();
-                counters.samples.fetch_add(samples, Ordering::Relaxed);
+                    }
+                    let taken = march.run_max8(&rays, k0, k1, &mut max);
+                    for l in (0..8).filter(|&l| inside(l)) {
+                        out[(l / 4) * width + q + l % 4][0] = max[l];
+                    }
+                    taken
+                });
+                counters.samples.fetch_add(taken.samples, Ordering::Relaxed);
+                counters.skipped.fetch_add(taken.skipped, Ordering::Relaxed);
             }
             Kind::Data => {
                 let cached = self.brick(node.leaf as usize, item.a as usize, counters)?;
@@ -477,45 +481,48 @@ impl Renderer {
                 let skip =
                     (self.skipping && distances.iter().any(|&d| d > 0)).then(|| Skip::new(&entry.cells, &distances));
                 let march = self.march(&entry.brick, skip);
-                // Rays go eight at a time in tiles of 4 x 2 pixels: neighbours in both
-                // directions enter and leave the box at nearly the same sample, so fewer lanes
-                // idle than in a row of eight.
-                let taken: Taken = image
-                    .pixels
-                    .par_chunks_mut(2 * width)
-                    .enumerate()
-                    .map(|(pair, out)| {
-                        let y = y0 + 2 * pair;
-                        let mut samples = Taken::default();
-                        let rows = out.len() / width;
-                        // The last tile of a row, and the tiles of a last single row, are partial:
-                        // their lanes beyond the image march an empty run.
-                        let inside = |q: usize, l: usize| q + l % 4 < width && l / 4 < rows;
-                        for q in (0..width).step_by(4) {
-                            let rays = p.view.rays8(x0 + q, y);
-                            let (mut k0, mut k1) = bounds.samples8(&rays, p.dt);
-                            let mut acc = [[0.0f32; 4]; 8];
-                            for l in 0..8 {
-                                if inside(q, l) {
-                                    acc[l] = out[(l / 4) * width + q + l % 4];
-                                } else {
-                                    (k0[l], k1[l]) = (1, 0);
-                                }
-                            }
-                            samples += march.run8(&rays, k0, k1, &mut acc);
-                            for l in (0..8).filter(|&l| inside(q, l)) {
-                                out[(l / 4) * width + q + l % 4] = acc[l];
-                            }
+                let taken: Taken = tiles(&mut image.pixels, width, |q, y, out, rows| {
+                    let inside = |l: usize| q + l % 4 < width && l / 4 < rows;
+                    let rays = p.view.rays8(x0 + q, y0 + y);
+                    let (mut k0, mut k1) = bounds.samples8(&rays, p.dt);
+                    let mut acc = [[0.0f32; 4]; 8];
+                    for l in 0..8 {
+                        if !inside(l) {
+                            (k0[l], k1[l]) = (1, 0);
                         }
-                        samples
-                    })
-                    .sum();
+                    }
+                    let taken = march.run8(&rays, k0, k1, &mut acc);
+                    for l in (0..8).filter(|&l| inside(l)) {
+                        out[(l / 4) * width + q + l % 4] = acc[l];
+                    }
+                    taken
+                });
                 counters.samples.fetch_add(taken.samples, Ordering::Relaxed);
                 counters.skipped.fetch_add(taken.skipped, Ordering::Relaxed);
             }
         }
         Ok(image)
     }
+}
+
+/// An item's rays go eight at a time in tiles of 4 x 2 pixels: neighbours in both directions
+/// enter and leave the box at nearly the same sample, so fewer lanes idle than in a row of
+/// eight. `tile(q, y, out, rows)` marches the tile at column q of the row pair from row y,
+/// `out` the pair's pixels (`rows` of them, 2 or, for a last single row, 1); the last tile of a
+/// row is partial too: lanes beyond the image march an empty run. In parallel over row pairs.
+fn tiles(
+    pixels: &mut [[f32; 4]],
+    width: usize,
+    tile: impl Fn(usize, usize, &mut [[f32; 4]], usize) -> Taken + Sync,
+) -> Taken {
+    pixels
+        .par_chunks_mut(2 * width)
+        .enumerate()
+        .map(|(pair, out)| {
+            let rows = out.len() / width;
+            (0..width).step_by(4).map(|q| tile(q, 2 * pair, &mut *out, rows)).sum::<Taken>()
+        })
+        .sum()
 }
 
 fn image_of(c: &Cached) -> &PartialImage {

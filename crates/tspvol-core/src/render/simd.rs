@@ -11,7 +11,7 @@
 use std::arch::x86_64::*;
 
 use super::camera::Ray;
-use super::raycast::{jump_axes, March, OwnedBox, Taken, JUMP_CAP, SLACK_PER_UNIT};
+use super::raycast::{jump_axes, March, OwnedBox, Taken, CEILING_PAD, JUMP_CAP, SLACK_PER_UNIT};
 use super::transfer::{Classifier, Correction, Shading, CORRECTION_ENTRIES};
 
 /// Whether this CPU runs `run8` (detected once by the standard library, then a load). Every
@@ -587,6 +587,119 @@ unsafe fn run8_shaped<
     taken
 }
 
+/// `March::run_max` for eight rays: lane l folds the values of samples `k0[l]..=k1[l]` of
+/// `rays[l]` into `max[l]` (`v > m`, so NaN is left out), skipping the samples whose macrocell
+/// ceiling is not above the lane's maximum when the march has `ceilings`.
+///
+/// # Safety
+/// The CPU must support AVX2 (`available()`), and every sample of every run must lie in the
+/// block's owned box, as `OwnedBox::samples` guarantees.
+#[target_feature(enable = "avx2,fma,popcnt")]
+pub unsafe fn max8(march: &March, rays: &[Ray; 8], k0: [i32; 8], k1: [i32; 8], max: &mut [f32; 8]) -> Taken {
+    if march.ceilings.is_some() {
+        max8_with::<true>(march, rays, k0, k1, max)
+    } else {
+        max8_with::<false>(march, rays, k0, k1, max)
+    }
+}
+
+#[inline]
+#[target_feature(enable = "avx2,fma,popcnt")]
+unsafe fn max8_with<const CEILINGS: bool>(
+    march: &March,
+    rays: &[Ray; 8],
+    k0: [i32; 8],
+    k1: [i32; 8],
+    max: &mut [f32; 8],
+) -> Taken {
+    let block = march.block;
+    let data = block.data().as_ptr();
+    let dims = block.dims();
+    let (sy, sz) = (dims[0], dims[0] * dims[1]);
+    let base = block.base();
+    let origin: [__m256; 3] = std::array::from_fn(|a| lanes(|l| rays[l].origin[a]));
+    let dir: [__m256; 3] = std::array::from_fn(|a| lanes(|l| rays[l].dir[a]));
+    // As in `run8_shaped`: wrapping offsets of the block's first voxel, and a safe voxel.
+    let base_offset =
+        base[0].wrapping_add(base[1].wrapping_mul(sy as i32)).wrapping_add(base[2].wrapping_mul(sz as i32));
+    let base_v = _mm256_set1_epi32(base_offset);
+    let (sy_v, sz_v) = (_mm256_set1_epi32(sy as i32), _mm256_set1_epi32(sz as i32));
+    let safe = _mm256_set1_epi32((1 + sy + sz) as i32);
+    let k1_v = _mm256_loadu_si256(k1.as_ptr().cast());
+    let dt = _mm256_set1_ps(march.dt);
+    let one = _mm256_set1_ps(1.0);
+    let ceilings = march.ceilings.map(|c| {
+        let strides = [_mm256_set1_epi32(c.dims[0] as i32), _mm256_set1_epi32((c.dims[0] * c.dims[1]) as i32)];
+        (c.ranges.as_ptr().cast::<f32>(), c.origin.map(|o| _mm256_set1_epi32(o)), strides)
+    });
+    let mut m = _mm256_loadu_ps(max.as_ptr());
+    let mut k = _mm256_loadu_si256(k0.as_ptr().cast());
+    let mut taken = Taken::default();
+    loop {
+        let outside = _mm256_cmpgt_epi32(k, k1_v);
+        if _mm256_movemask_ps(_mm256_castsi256_ps(outside)) == 0xff {
+            break;
+        }
+        let t = _mm256_mul_ps(_mm256_cvtepi32_ps(k), dt);
+        let p: [__m256; 3] = std::array::from_fn(|a| _mm256_fmadd_ps(dir[a], t, origin[a]));
+        let cell: [__m256i; 3] = std::array::from_fn(|a| _mm256_cvttps_epi32(p[a]));
+        k = _mm256_add_epi32(k, _mm256_set1_epi32(1));
+        let mut idle = outside;
+        if CEILINGS {
+            // `raycast::ceiling`, lane by lane.
+            let (ranges, m0, strides) = ceilings.unwrap_unchecked();
+            let mc: [__m256i; 3] = std::array::from_fn(|a| _mm256_srai_epi32::<2>(_mm256_sub_epi32(cell[a], m0[a])));
+            let at = _mm256_add_epi32(
+                _mm256_add_epi32(mc[0], _mm256_mullo_epi32(mc[1], strides[0])),
+                _mm256_mullo_epi32(mc[2], strides[1]),
+            );
+            // Lanes past their run may be anywhere: they read macrocell 0. Each range is two
+            // floats, the largest second.
+            let at = indices(_mm256_slli_epi32::<1>(_mm256_andnot_si256(outside, at)));
+            let hi = gather(ranges, &at, 1);
+            let abs = _mm256_andnot_ps(_mm256_set1_ps(-0.0), hi);
+            let ceiling = _mm256_add_ps(
+                _mm256_add_ps(hi, _mm256_mul_ps(abs, _mm256_set1_ps(CEILING_PAD))),
+                _mm256_set1_ps(f32::MIN_POSITIVE),
+            );
+            // Not above the maximum (or NaN): the sample cannot raise it.
+            let low = _mm256_andnot_si256(outside, _mm256_castps_si256(_mm256_cmp_ps::<_CMP_NGT_UQ>(ceiling, m)));
+            taken.skipped += _mm256_movemask_ps(_mm256_castsi256_ps(low)).count_ones() as u64;
+            idle = _mm256_or_si256(idle, low);
+        }
+        let mask = _mm256_movemask_ps(_mm256_castsi256_ps(idle));
+        taken.samples += (8 - mask.count_ones()) as u64;
+        if CEILINGS && mask == 0xff {
+            continue;
+        }
+        let frac: [__m256; 3] = std::array::from_fn(|a| _mm256_sub_ps(p[a], _mm256_cvtepi32_ps(cell[a])));
+        let o = _mm256_add_epi32(
+            _mm256_add_epi32(cell[0], _mm256_mullo_epi32(cell[1], sy_v)),
+            _mm256_mullo_epi32(cell[2], sz_v),
+        );
+        let o = indices(_mm256_blendv_epi8(_mm256_sub_epi32(o, base_v), safe, idle));
+        // `VoxelBlock::value`'s arithmetic, as in `run8_shaped`.
+        let [tx, ty, tz] = frac;
+        let (ux, uy, uz) = (_mm256_sub_ps(one, tx), _mm256_sub_ps(one, ty), _mm256_sub_ps(one, tz));
+        let (w00, w10, w01, w11) =
+            (_mm256_mul_ps(uy, uz), _mm256_mul_ps(ty, uz), _mm256_mul_ps(uy, tz), _mm256_mul_ps(ty, tz));
+        let row = |shift: usize| {
+            let (v0, v1) = gather_pairs(data, &o, shift as isize);
+            _mm256_fmadd_ps(v1, tx, _mm256_mul_ps(v0, ux))
+        };
+        let (r0, r1, r2, r3) = (row(0), row(sy), row(sz), row(sy + sz));
+        let value = _mm256_add_ps(
+            _mm256_fmadd_ps(r1, w10, _mm256_mul_ps(r0, w00)),
+            _mm256_fmadd_ps(r3, w11, _mm256_mul_ps(r2, w01)),
+        );
+        // `if v > m { m = v }` in the lanes that sampled (an ordered compare leaves NaN out).
+        let higher = _mm256_andnot_ps(_mm256_castsi256_ps(idle), _mm256_cmp_ps::<_CMP_GT_OQ>(value, m));
+        m = _mm256_blendv_ps(m, value, higher);
+    }
+    _mm256_storeu_ps(max.as_mut_ptr(), m);
+    taken
+}
+
 /// The sum of eight i32 lanes (non-negative here).
 #[inline]
 #[target_feature(enable = "avx2,fma,popcnt")]
@@ -772,6 +885,7 @@ mod tests {
                     dt: dt as f32,
                     termination: 0.99,
                     skip: None,
+                    ceilings: None,
                 };
                 let skipping = March { skip: Some(Skip::new(&cells, &distances)), ..plain };
                 for _ in 0..40 {
@@ -873,6 +987,78 @@ mod tests {
         }
         let [used, _, jumped] = eight_lanes_against_the_scalar_march(&data, lo, hi, 0x9e3779b97f4a7c15);
         assert!(used > 6000 && jumped > 100_000, "{used} lanes used, {jumped} samples jumped");
+    }
+
+    /// Maximum intensity projection eight lanes wide against `run_max` one lane at a time,
+    /// with and without the macrocell ceilings: the same maxima bit for bit, the same counts,
+    /// and with ceilings as many samples (interpolated plus passed over) as without; on noise
+    /// and on a smooth field with missing voxels.
+    #[test]
+    fn eight_lane_maxima_equal_the_scalar_maxima() {
+        if !available() {
+            return;
+        }
+        let (lo, hi) = ([8usize, 16, 0], [37usize, 40, 30]);
+        let (base, padded) = crate::brick::LeafBox { lo, hi }.padded();
+        let mut rng = Rng(0x5851f42d4c957f2d);
+        let noise: Vec<f32> = (0..padded.iter().product::<usize>()).map(|_| 3.0 * rng.next()).collect();
+        let mut smooth = Vec::new();
+        for k in 0..padded[2] {
+            for j in 0..padded[1] {
+                for i in 0..padded[0] {
+                    let [x, y, z] = [i as i64 + base[0], j as i64 + base[1], k as i64 + base[2]].map(|v| v as f32);
+                    let v = (0.2 * x).sin() * (0.15 * y).cos() + 0.01 * z;
+                    smooth.push(if (x - 20.0).abs() < 2.0 && y > 30.0 { f32::NAN } else { v });
+                }
+            }
+        }
+        let tf = transfer(vec![[0.5, 0.0], [2.5, 0.05]], Scale::Linear);
+        let classifier = tf.classifier([0.0, 3.0], 0.5).unwrap();
+        let bounds = OwnedBox::new(lo, hi, [40, 40, 40]);
+        let mut passed = 0;
+        for data in [noise, smooth] {
+            let brick = crate::brick::Brick { data, base: base.map(|b| b as i32), dims: padded };
+            let cells = crate::brick::macrocell::Macrocells::new(&brick);
+            let plain = March {
+                block: brick.block(),
+                classifier: &classifier,
+                shading: None,
+                inv_spacing: [1.0; 3],
+                dt: 0.5,
+                termination: 0.99,
+                skip: None,
+                ceilings: None,
+            };
+            let capped = March { ceilings: Some(&cells), ..plain };
+            for _ in 0..300 {
+                let target: [f32; 3] =
+                    std::array::from_fn(|a| lo[a] as f32 + 2.0 + (hi[a] - lo[a] - 4) as f32 * rng.next());
+                let d = [0.6 * rng.next() - 0.3, 0.6 * rng.next() - 0.3, 1.0];
+                let n = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+                let rays: [Ray; 8] = std::array::from_fn(|l| {
+                    let dir = d.map(|v| v / n);
+                    let origin = std::array::from_fn(|a| {
+                        target[a] - 60.0 * dir[a] + if a == 0 { 0.9 * l as f32 - 3.0 } else { 0.0 }
+                    });
+                    Ray { origin, dir, world_dir: dir }
+                });
+                let runs: [(i32, i32); 8] = std::array::from_fn(|l| bounds.samples(&rays[l], 0.5).unwrap_or((1, 0)));
+                let start: [f32; 8] = std::array::from_fn(|l| if l % 3 == 0 { 1.5 } else { f32::NEG_INFINITY });
+                let mut want = start;
+                let all: Taken = (0..8).map(|l| plain.run_max(&rays[l], runs[l].0, runs[l].1, &mut want[l])).sum();
+                for march in [&plain, &capped] {
+                    let (mut wide, mut lanes) = (start, start);
+                    let taken = unsafe { max8(march, &rays, runs.map(|r| r.0), runs.map(|r| r.1), &mut wide) };
+                    let one: Taken = (0..8).map(|l| march.run_max(&rays[l], runs[l].0, runs[l].1, &mut lanes[l])).sum();
+                    assert_eq!(wide.map(f32::to_bits), lanes.map(f32::to_bits));
+                    assert_eq!(lanes.map(f32::to_bits), want.map(f32::to_bits));
+                    assert_eq!(taken, one);
+                    assert_eq!(taken.samples + taken.skipped, all.samples);
+                    passed += taken.skipped;
+                }
+            }
+        }
+        assert!(passed > 10_000, "{passed} samples passed over");
     }
 
     /// Rays that graze a face (one direction component between 1e-7 and 1e-3) and cross its

@@ -414,6 +414,7 @@ impl Renderer {
             dt: p.dt,
             termination: p.termination,
             skip,
+            ceilings: None,
         }
     }
 
@@ -458,23 +459,26 @@ impl Renderer {
             Kind::Data if mip => {
                 let cached = self.brick(node.leaf as usize, item.a as usize, counters)?;
                 let Cached::Brick(entry) = cached.as_ref() else { unreachable!("brick keys hold bricks") };
-                let march = self.march(&entry.brick, None);
-                let samples: u64 = image
-                    .pixels
-                    .par_chunks_mut(width)
-                    .enumerate()
-                    .map(|(row, out)| {
-                        let mut samples = 0;
-                        for (col, px) in out.iter_mut().enumerate() {
-                            let ray = p.view.ray(x0 + col, y0 + row);
-                            if let Some((k0, k1)) = bounds.samples(&ray, p.dt) {
-                                samples += march.run_max(&ray, k0, k1, &mut px[0]);
-                            }
+                // Samples whose macrocell cannot raise the maximum so far are passed over.
+                let march = March { ceilings: self.skipping.then_some(&entry.cells), ..self.march(&entry.brick, None) };
+                let taken: Taken = tiles(&mut image.pixels, width, |q, y, out, rows| {
+                    let inside = |l: usize| q + l % 4 < width && l / 4 < rows;
+                    let rays = p.view.rays8(x0 + q, y0 + y);
+                    let (mut k0, mut k1) = bounds.samples8(&rays, p.dt);
+                    let mut max = [NO_SAMPLE; 8];
+                    for l in 0..8 {
+                        if !inside(l) {
+                            (k0[l], k1[l]) = (1, 0);
                         }
-                        samples
-                    })
-                    .sum();
-                counters.samples.fetch_add(samples, Ordering::Relaxed);
+                    }
+                    let taken = march.run_max8(&rays, k0, k1, &mut max);
+                    for l in (0..8).filter(|&l| inside(l)) {
+                        out[(l / 4) * width + q + l % 4][0] = max[l];
+                    }
+                    taken
+                });
+                counters.samples.fetch_add(taken.samples, Ordering::Relaxed);
+                counters.skipped.fetch_add(taken.skipped, Ordering::Relaxed);
             }
             Kind::Data => {
                 let cached = self.brick(node.leaf as usize, item.a as usize, counters)?;
@@ -485,44 +489,48 @@ impl Renderer {
                 let skip =
                     (self.skipping && distances.iter().any(|&d| d > 0)).then(|| Skip::new(&entry.cells, &distances));
                 let march = self.march(&entry.brick, skip);
-                // Rays go eight at a time in tiles of 4 x 2 pixels: neighbours in both
-                // directions enter and leave the box at nearly the same sample, so fewer lanes
-                // idle than in a row of eight.
-                let taken: Taken = image
-                    .pixels
-                    .par_chunks_mut(2 * width)
-                    .enumerate()
-                    .map(|(pair, out)| {
-                        let y = y0 + 2 * pair;
-                        let mut samples = Taken::default();
-                        let tiled = if out.len() == 2 * width { width / 4 * 4 } else { 0 };
-                        let (top, bottom) = out.split_at_mut(width.min(out.len()));
-                        for q in (0..tiled).step_by(4) {
-                            let rays: [_; 8] = std::array::from_fn(|l| p.view.ray(x0 + q + l % 4, y + l / 4));
-                            let (k0, k1) = bounds.samples8(&rays, p.dt);
-                            let mut acc: [[f32; 4]; 8] =
-                                std::array::from_fn(|l| if l < 4 { top[q + l] } else { bottom[q + l - 4] });
-                            samples += march.run8(&rays, k0, k1, &mut acc);
-                            top[q..q + 4].copy_from_slice(&acc[..4]);
-                            bottom[q..q + 4].copy_from_slice(&acc[4..]);
+                let taken: Taken = tiles(&mut image.pixels, width, |q, y, out, rows| {
+                    let inside = |l: usize| q + l % 4 < width && l / 4 < rows;
+                    let rays = p.view.rays8(x0 + q, y0 + y);
+                    let (mut k0, mut k1) = bounds.samples8(&rays, p.dt);
+                    let mut acc = [[0.0f32; 4]; 8];
+                    for l in 0..8 {
+                        if !inside(l) {
+                            (k0[l], k1[l]) = (1, 0);
                         }
-                        for (dy, row) in [top, bottom].into_iter().enumerate() {
-                            for (col, px) in row.iter_mut().enumerate().skip(tiled) {
-                                let ray = p.view.ray(x0 + col, y + dy);
-                                if let Some((k0, k1)) = bounds.samples(&ray, p.dt) {
-                                    samples += march.run(&ray, k0, k1, px);
-                                }
-                            }
-                        }
-                        samples
-                    })
-                    .sum();
+                    }
+                    let taken = march.run8(&rays, k0, k1, &mut acc);
+                    for l in (0..8).filter(|&l| inside(l)) {
+                        out[(l / 4) * width + q + l % 4] = acc[l];
+                    }
+                    taken
+                });
                 counters.samples.fetch_add(taken.samples, Ordering::Relaxed);
                 counters.skipped.fetch_add(taken.skipped, Ordering::Relaxed);
             }
         }
         Ok(image)
     }
+}
+
+/// An item's rays go eight at a time in tiles of 4 x 2 pixels: neighbours in both directions
+/// enter and leave the box at nearly the same sample, so fewer lanes idle than in a row of
+/// eight. `tile(q, y, out, rows)` marches the tile at column q of the row pair from row y,
+/// `out` the pair's pixels (`rows` of them, 2 or, for a last single row, 1); the last tile of a
+/// row is partial too: lanes beyond the image march an empty run. In parallel over row pairs.
+fn tiles(
+    pixels: &mut [[f32; 4]],
+    width: usize,
+    tile: impl Fn(usize, usize, &mut [[f32; 4]], usize) -> Taken + Sync,
+) -> Taken {
+    pixels
+        .par_chunks_mut(2 * width)
+        .enumerate()
+        .map(|(pair, out)| {
+            let rows = out.len() / width;
+            (0..width).step_by(4).map(|q| tile(q, 2 * pair, &mut *out, rows)).sum::<Taken>()
+        })
+        .sum()
 }
 
 fn image_of(c: &Cached) -> &PartialImage {
@@ -564,11 +572,18 @@ mod tests {
     use crate::volume::{Grid, MemorySeries};
 
     fn setup(dims: [usize; 3], steps: usize) -> (Arc<Tree>, Arc<dyn BrickSource>) {
+        setup_moving(dims, steps, 0)
+    }
+
+    /// The field of `setup`, moving over time only where x >= `still` (the rest is the same at
+    /// every step).
+    fn setup_moving(dims: [usize; 3], steps: usize, still: usize) -> (Arc<Tree>, Arc<dyn BrickSource>) {
         let mut data = Vec::new();
         for t in 0..steps {
             for z in 0..dims[2] {
                 for y in 0..dims[1] {
                     for x in 0..dims[0] {
+                        let t = if x < still { 0 } else { t };
                         let (fx, fy, fz) = (x as f32 * 0.3, y as f32 * 0.4, z as f32 * 0.25 + t as f32 * 0.2);
                         data.push(1.5 + fx.sin() * fy.cos() + 0.5 * fz.sin());
                     }
@@ -682,17 +697,25 @@ mod tests {
         assert!(jumped > 10_000, "{jumped} samples jumped");
     }
 
+    /// Whatever a renderer kept from earlier steps (images, frames), a step's frame is the
+    /// frame of a renderer that kept nothing, bit for bit; on an odd image size (partial tiles).
     #[test]
     fn warm_cache_gives_the_same_pixels_as_a_cold_one() {
-        let (tree, series) = setup([20, 12, 10], 5);
-        let warm =
-            Renderer::new(tree.clone(), series.clone(), settings(&tree, None, 30.0, false), 1 << 28, None).unwrap();
-        for t in 0..5 {
-            let a = warm.render(t, 0.01, 0.05).unwrap();
-            let cold =
+        let (tree, series) = setup_moving([40, 24, 20], 16, 24);
+        for (ts, tt) in [(0.01, 0.05), (0.0, 0.02)] {
+            let warm =
                 Renderer::new(tree.clone(), series.clone(), settings(&tree, None, 30.0, false), 1 << 28, None).unwrap();
-            let b = cold.render(t, 0.01, 0.05).unwrap();
-            assert_eq!(a.image, b.image);
+            let mut reused = 0;
+            for t in 0..16 {
+                let a = warm.render(t, ts, tt).unwrap();
+                let cold =
+                    Renderer::new(tree.clone(), series.clone(), settings(&tree, None, 30.0, false), 1 << 28, None)
+                        .unwrap();
+                let b = cold.render(t, ts, tt).unwrap();
+                assert_eq!(a.image, b.image, "step {t}, tolerances {ts} {tt}");
+                reused += a.stats.images_reused;
+            }
+            assert!(reused > 0, "no image reused");
         }
     }
 

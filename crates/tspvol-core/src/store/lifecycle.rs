@@ -12,10 +12,97 @@
 //! live ones, which may be building still). A build killed between the two renames leaves the
 //! previous store as `<path>.old-<pid>`; the next build that puts a store in place removes such
 //! folders of dead processes.
+//!
+//! An object store has no rename (`ObjectStaging`): a build writes at the store's own keys, and
+//! the group's `zarr.json`, the key that makes a store open, is written last. An old store at
+//! the same place is removed first, its `zarr.json` before everything else, so that from the
+//! moment a build starts until it has written its last key nothing there opens; a build that
+//! fails, or is dropped, removes what it wrote.
 
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
+use super::storage::{Location, ObjectStore};
 use crate::error::{Error, Result};
+
+/// Where a build writes until it is done, for either kind of location.
+pub(super) enum Stage {
+    Dir(Staging),
+    Objects(ObjectStaging),
+}
+
+impl Stage {
+    pub(super) fn begin(target: &Location) -> Result<Stage> {
+        match target {
+            Location::Dir(path) => Staging::begin(path).map(Stage::Dir),
+            Location::Objects(store) => ObjectStaging::begin(store.clone()).map(Stage::Objects),
+        }
+    }
+
+    /// Where the build writes: the partial folder, or the object store itself.
+    pub(super) fn partial(&self) -> Location {
+        match self {
+            Stage::Dir(s) => Location::Dir(s.partial().to_path_buf()),
+            Stage::Objects(s) => Location::Objects(s.store.clone()),
+        }
+    }
+
+    /// Checks the finished store and puts it in place; returns where it is.
+    pub(super) fn commit(self) -> Result<Location> {
+        match self {
+            Stage::Dir(s) => s.commit().map(Location::Dir),
+            Stage::Objects(s) => s.commit(),
+        }
+    }
+}
+
+/// A build into an object store (see the module's notes).
+pub(super) struct ObjectStaging {
+    store: Arc<dyn ObjectStore>,
+    committed: bool,
+}
+
+impl ObjectStaging {
+    /// Refuses a place that holds keys of something other than a tspvol store (or of a build
+    /// of one), and removes an old store there, its `zarr.json` first.
+    fn begin(store: Arc<dyn ObjectStore>) -> Result<ObjectStaging> {
+        let failed = |what: &str, e: String| Error::Store(format!("{}: cannot {what}: {e}", store.url()));
+        if !store.is_empty().map_err(|e| failed("list the store", e))? {
+            let location = Location::Objects(store.clone());
+            let root = location.read("zarr.json", 64 << 20).ok();
+            let ours = root.as_deref().map_or(location.has("bricks/zarr.json"), |bytes| {
+                serde_json::from_slice::<serde_json::Value>(bytes).is_ok_and(|v| v["attributes"].get("tspvol").is_some())
+            });
+            if !ours {
+                return Err(Error::parameter(
+                    "path",
+                    format!("{} exists and is not a tspvol store; not overwriting it", store.url()),
+                ));
+            }
+            store.delete("zarr.json").map_err(|e| failed("remove the old store's metadata", e))?;
+            store.delete("").map_err(|e| failed("remove the old store", e))?;
+        }
+        Ok(ObjectStaging { store, committed: false })
+    }
+
+    /// Opens the finished store (its `zarr.json` written last); one that does not open is
+    /// removed.
+    fn commit(mut self) -> Result<Location> {
+        let location = Location::Objects(self.store.clone());
+        super::open_at(&location)?;
+        self.committed = true;
+        Ok(location)
+    }
+}
+
+impl Drop for ObjectStaging {
+    fn drop(&mut self) {
+        if !self.committed {
+            let _ = self.store.delete("zarr.json");
+            let _ = self.store.delete("");
+        }
+    }
+}
 
 const PARTIAL: &str = ".partial-";
 const OLD: &str = ".old-";

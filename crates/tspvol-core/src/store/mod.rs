@@ -38,19 +38,22 @@
 mod codec;
 mod file;
 mod lifecycle;
+pub mod parts;
+mod storage;
 mod verify;
 mod writer;
 
 pub use verify::{repair, verify, Report};
+pub use storage::{Location, ObjectStore};
 pub use writer::StoreWriter;
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 
 use serde_json::{json, Map, Value};
 use zarrs::array::{data_type, Array, ArrayBuilder, ArrayMetadataV3, CodecOptions};
-use zarrs::filesystem::FilesystemStore;
+use zarrs::storage::WritableStorageTraits;
 
 use crate::brick::{Brick, BrickSink, BrickSource, Layout, GHOST_HI, GHOST_LO};
 use crate::error::{Error, Result};
@@ -101,13 +104,12 @@ impl Table {
     }
 }
 
-fn store_err(path: &Path, what: impl std::fmt::Display, err: impl std::fmt::Display) -> Error {
-    Error::Store(format!("{}: {what}: {err}", path.display()))
+fn store_err(at: &Location, what: impl std::fmt::Display, err: impl std::fmt::Display) -> Error {
+    Error::Store(format!("{at}: {what}: {err}"))
 }
 
-fn open_fs(path: &Path) -> Result<Arc<FilesystemStore>> {
-    FilesystemStore::new(path).map(Arc::new).map_err(|e| store_err(path, "cannot open the store", e))
-}
+/// The zarrs storage that writes a store's keys.
+type Writable = Arc<dyn WritableStorageTraits>;
 
 /// Side of a brick chunk: the largest padded brick.
 fn chunk_side(brick: usize) -> usize {
@@ -127,8 +129,8 @@ fn node_row(id: usize, n: &Node) -> [i64; 9] {
 
 /// Writes every table; returns their content hashes by name, for the metadata.
 fn write_tables(
-    path: &Path,
-    fs: &Arc<FilesystemStore>,
+    path: &Location,
+    fs: &Writable,
     tree: &Tree,
     brick_hash: Vec<u64>,
 ) -> Result<Map<String, Value>> {
@@ -202,8 +204,8 @@ fn bricks_builder(leaves: u64, steps: u64, side: u64) -> ArrayBuilder {
 
 /// Writes a table as one checksummed chunk; returns its content hash.
 fn write_table<T: TableElement>(
-    path: &Path,
-    fs: &Arc<FilesystemStore>,
+    path: &Location,
+    fs: &Writable,
     table: &Table,
     shape: Vec<u64>,
     values: Vec<T>,
@@ -236,9 +238,9 @@ struct Expected {
 /// The bricks of a store, one chunk per (leaf, step): read (`BrickSource`) and, while a build
 /// writes the store, written (`BrickSink`).
 pub struct StoreSource {
-    path: PathBuf,
+    location: Location,
     /// The bricks array, while a build writes it.
-    bricks: Option<Array<FilesystemStore>>,
+    bricks: Option<Array<dyn WritableStorageTraits>>,
     grid: Grid,
     steps: usize,
     side: usize,
@@ -297,8 +299,8 @@ fn float_bytes(values: &[f32]) -> std::borrow::Cow<'_, [u8]> {
 }
 
 impl StoreSource {
-    pub fn path(&self) -> &Path {
-        &self.path
+    pub fn location(&self) -> &Location {
+        &self.location
     }
 
     /// Whether the store has the content hashes of its bricks (stores written before they
@@ -322,16 +324,24 @@ impl StoreSource {
     /// Reads the encoded chunk `file` (relative to the store), of at most `max` bytes, within
     /// the time limit and only while the store is the one opened. `what` names it in errors.
     fn read_chunk(&self, file: &str, max: u64, what: &dyn Fn() -> String) -> Result<Vec<u8>> {
-        let (root, full, opened) = (self.path.clone(), self.path.join(file), self.identity);
-        let read = file::timed(file::read_timeout(max), move || {
-            (opened.is_none() || identity(&root) == opened).then(|| file::read_bounded(&full, max))
-        });
-        let damaged = |e: file::ReadError| Error::Store(format!("{}: {} {e}", self.path.display(), what()));
+        let read = match &self.location {
+            Location::Dir(root) => {
+                let (root, full, opened) = (root.clone(), root.join(file), self.identity);
+                file::timed(file::read_timeout(max), move || {
+                    (opened.is_none() || identity(&root) == opened).then(|| file::read_bounded(&full, max))
+                })
+            }
+            Location::Objects(store) => {
+                let (store, key) = (store.clone(), file.to_string());
+                file::timed(file::read_timeout(max), move || Some(storage::read_object(store.as_ref(), &key, max)))
+            }
+        };
+        let damaged = |e: file::ReadError| Error::Store(format!("{}: {} {e}", self.location, what()));
         match read {
             Ok(Some(bytes)) => bytes.map_err(damaged),
             Ok(None) => Err(Error::Store(format!(
                 "{}: the store was replaced or removed since it was opened; open it again",
-                self.path.display()
+                self.location
             ))),
             Err(e) => Err(damaged(e)),
         }
@@ -340,12 +350,12 @@ impl StoreSource {
 
 /// Creates the `bricks` array of a new store and writes its metadata.
 fn create_bricks(
-    path: &Path,
-    fs: &Arc<FilesystemStore>,
+    path: &Location,
+    fs: &Writable,
     leaves: usize,
     steps: usize,
     side: usize,
-) -> Result<Array<FilesystemStore>> {
+) -> Result<Array<dyn WritableStorageTraits>> {
     let bricks = bricks_builder(leaves as u64, steps as u64, side as u64)
         .build(fs.clone(), &format!("/{BRICKS}"))
         .map_err(|e| store_err(path, "cannot create the bricks array", e))?;
@@ -375,7 +385,7 @@ impl BrickSource for StoreSource {
         self.check_step(step)?;
         let file = brick_file(leaf, step);
         let what = || format!("the brick of leaf {leaf} at step {step} (chunk {file})");
-        let damaged = |problem: String| Error::Store(format!("{}: {} {problem}", self.path.display(), what()));
+        let damaged = |problem: String| Error::Store(format!("{}: {} {problem}", self.location, what()));
         let side = self.side;
         let mut chunk = vec![0.0f32; side * side * side];
         let encoded = self.read_chunk(&file, codec::max_encoded_len(chunk.len() * 4) as u64, &what)?;
@@ -446,7 +456,7 @@ impl BrickSink for StoreSource {
     fn put(&self, leaf: usize, step: usize, brick: Brick) -> Result<()> {
         self.check_step(step)?;
         let Some(bricks) = &self.bricks else {
-            return Err(Error::Store(format!("{}: an opened store is not written", self.path.display())));
+            return Err(Error::Store(format!("{}: an opened store is not written", self.location)));
         };
         let side = self.side;
         let mut chunk = vec![0.0f32; side * side * side];
@@ -465,7 +475,7 @@ impl BrickSink for StoreSource {
         let options = CodecOptions::default().with_store_empty_chunks(true);
         bricks
             .store_chunk_opt(&[leaf as u64, step as u64, 0, 0, 0], chunk, &options)
-            .map_err(|e| store_err(&self.path, format!("cannot write the brick of leaf {leaf} at step {step}"), e))
+            .map_err(|e| store_err(&self.location, format!("cannot write the brick of leaf {leaf} at step {step}"), e))
     }
 }
 
@@ -473,8 +483,8 @@ impl BrickSink for StoreSource {
 /// it: the last write of a build. `attributes` (a JSON object) are merged in; the format's own
 /// fields win.
 fn write_metadata(
-    path: &Path,
-    fs: &Arc<FilesystemStore>,
+    path: &Location,
+    fs: &Writable,
     tree: &Tree,
     attributes: Value,
     mut hashes: Map<String, Value>,
@@ -557,23 +567,23 @@ fn metadata_hash(meta: &Value) -> u64 {
     codec::content_hash(text.as_bytes(), 0)
 }
 
-fn field<'a>(meta: &'a Value, path: &Path, key: &str) -> Result<&'a Value> {
-    meta.get(key).ok_or_else(|| Error::Store(format!("{}: the metadata has no {key:?}", path.display())))
+fn field<'a>(meta: &'a Value, path: &Location, key: &str) -> Result<&'a Value> {
+    meta.get(key).ok_or_else(|| Error::Store(format!("{}: the metadata has no {key:?}", path)))
 }
 
-fn numbers<const N: usize>(meta: &Value, path: &Path, key: &str) -> Result<[f64; N]> {
+fn numbers<const N: usize>(meta: &Value, path: &Location, key: &str) -> Result<[f64; N]> {
     let v = field(meta, path, key)?;
     let list = v.as_array().filter(|a| a.len() == N && a.iter().all(|x| x.as_f64().is_some()));
     let list =
-        list.ok_or_else(|| Error::Store(format!("{}: metadata {key:?} must be {N} numbers, got {v}", path.display())))?;
+        list.ok_or_else(|| Error::Store(format!("{}: metadata {key:?} must be {N} numbers, got {v}", path)))?;
     Ok(std::array::from_fn(|i| list[i].as_f64().unwrap_or(f64::NAN)))
 }
 
 /// The JSON of a metadata file of the store, read within its bound.
-fn read_json(path: &Path, file: &str, max: u64) -> Result<Value> {
-    let full = path.join(file);
-    let bytes = file::read(&full, max).map_err(|e| Error::Store(format!("{} {e}", full.display())))?;
-    serde_json::from_slice(&bytes).map_err(|e| Error::Store(format!("{} cannot be parsed: {e}", full.display())))
+fn read_json(path: &Location, file: &str, max: u64) -> Result<Value> {
+    let full = path.shown(file);
+    let bytes = path.read(file, max).map_err(|e| Error::Store(format!("{full} {e}")))?;
+    serde_json::from_slice(&bytes).map_err(|e| Error::Store(format!("{full} cannot be parsed: {e}")))
 }
 
 /// The fields of an array's metadata that decide what its chunks mean; the others (its
@@ -584,8 +594,8 @@ const ARRAY_FIELDS: [&str; 8] =
 /// Checks the metadata of array `name` against what this store's metadata implies
 /// (`expected`): any other shape, data type, chunk grid, fill value or codec (a big-endian
 /// `bytes` codec, say) is refused.
-fn check_array(path: &Path, name: &str, found: &Value, expected: &ArrayBuilder) -> Result<()> {
-    let file = path.join(name).join("zarr.json");
+fn check_array(path: &Location, name: &str, found: &Value, expected: &ArrayBuilder) -> Result<()> {
+    let file = path.shown(&format!("{name}/zarr.json"));
     let expected: ArrayMetadataV3 =
         expected.build_metadata().map_err(|e| store_err(path, format!("cannot describe {name}"), e))?;
     let expected =
@@ -595,31 +605,33 @@ fn check_array(path: &Path, name: &str, found: &Value, expected: &ArrayBuilder) 
         if f != e {
             return Err(Error::Store(format!(
                 "{}: {key:?} is {f}; a tspvol store with this metadata has {e}",
-                file.display()
+                file
             )));
         }
     }
     if found.get("storage_transformers").and_then(Value::as_array).is_some_and(|t| !t.is_empty()) {
-        return Err(Error::Store(format!("{}: a tspvol store has no storage transformers", file.display())));
+        return Err(Error::Store(format!("{}: a tspvol store has no storage transformers", file)));
     }
     Ok(())
 }
 
 /// Reads table `table` of `shape`, checking its chunk's size, checksum and decoded size, and
 /// its content hash when the store recorded one.
-fn read_table<T: TableElement>(path: &Path, table: &Table, shape: &[u64], hash: Option<u64>) -> Result<Vec<T>> {
-    let file = path.join(table.chunk_file(shape.len()));
+fn read_table<T: TableElement>(path: &Location, table: &Table, shape: &[u64], hash: Option<u64>) -> Result<Vec<T>> {
+    let key = table.chunk_file(shape.len());
+    let file = path.shown(&key);
     let decoded = shape.iter().product::<u64>() as usize * T::SIZE;
-    let encoded = file::read(&file, codec::max_encoded_len(decoded) as u64)
-        .map_err(|e| Error::Store(format!("{} {e}", file.display())))?;
+    let encoded = path
+        .read(&key, codec::max_encoded_len(decoded) as u64)
+        .map_err(|e| Error::Store(format!("{file} {e}")))?;
     let bytes =
-        codec::decode(&encoded, decoded).map_err(|e| Error::Store(format!("{} is corrupted: {e}", file.display())))?;
+        codec::decode(&encoded, decoded).map_err(|e| Error::Store(format!("{} is corrupted: {e}", file)))?;
     if let Some(recorded) = hash {
         let found = codec::content_hash(&bytes, 0);
         if found != recorded {
             return Err(Error::Store(format!(
                 "{} was rewritten: its content hash is {}, zarr.json records {}",
-                file.display(),
+                file,
                 codec::hash_text(found),
                 codec::hash_text(recorded)
             )));
@@ -630,18 +642,18 @@ fn read_table<T: TableElement>(path: &Path, table: &Table, shape: &[u64], hash: 
 
 /// The content hashes that the metadata records (`hashes`): of the metadata itself, then of
 /// each table in `TABLES` order. None for a store written before they were recorded.
-fn recorded_hashes(meta: &Value, path: &Path) -> Result<Option<(u64, Vec<u64>)>> {
+fn recorded_hashes(meta: &Value, path: &Location) -> Result<Option<(u64, Vec<u64>)>> {
     let Some(hashes) = meta.get("hashes") else {
-        if std::fs::symlink_metadata(path.join(BRICK_HASH.name)).is_ok() {
+        if path.has(BRICK_HASH.name) {
             return Err(Error::Store(format!(
                 "{}: zarr.json records no \"hashes\", but the store has a {} table: the metadata was edited",
-                path.display(),
+                path,
                 BRICK_HASH.name
             )));
         }
         return Ok(None);
     };
-    let bad = |what: String| Error::Store(format!("{}: metadata \"hashes\" {what}", path.display()));
+    let bad = |what: String| Error::Store(format!("{}: metadata \"hashes\" {what}", path));
     if hashes.get("algorithm").and_then(Value::as_str) != Some(codec::HASH_NAME) {
         return Err(bad(format!("must name the algorithm {:?}", codec::HASH_NAME)));
     }
@@ -667,45 +679,50 @@ fn count(v: &Value, max: u64) -> Option<usize> {
 /// arrays' metadata against what it implies, the tables against their hashes and each other;
 /// bricks are checked when read (`StoreSource::brick`).
 pub fn open(path: &Path) -> Result<(Tree, StoreSource, Value)> {
-    if std::fs::symlink_metadata(path).is_err() {
-        return Err(Error::NotFound(format!("no tspvol store at {}", path.display())));
+    open_at(&Location::Dir(path.to_path_buf()))
+}
+
+/// Opens a complete store at any location (see `open`).
+pub fn open_at(path: &Location) -> Result<(Tree, StoreSource, Value)> {
+    if !path.exists() {
+        return Err(Error::NotFound(format!("no tspvol store at {}", path)));
     }
     let root = match read_json(path, "zarr.json", MAX_GROUP_METADATA) {
-        Err(_) if std::fs::symlink_metadata(path.join("zarr.json")).is_err() => {
+        Err(_) if !path.has("zarr.json") => {
             return Err(Error::Store(format!(
                 "{}: not a complete tspvol store (no zarr.json: an interrupted build leaves none)",
-                path.display()
+                path
             )))
         }
         r => r?,
     };
     if root.get("zarr_format") != Some(&json!(3)) || root.get("node_type") != Some(&json!("group")) {
-        return Err(Error::Store(format!("{}: zarr.json is not the metadata of a Zarr v3 group", path.display())));
+        return Err(Error::Store(format!("{}: zarr.json is not the metadata of a Zarr v3 group", path)));
     }
     let meta = root.get("attributes").and_then(|a| a.get("tspvol")).cloned().ok_or_else(|| {
-        Error::Store(format!("{}: zarr.json has no \"tspvol\" attributes: not a tspvol store", path.display()))
+        Error::Store(format!("{}: zarr.json has no \"tspvol\" attributes: not a tspvol store", path))
     })?;
     if meta.get("format").and_then(Value::as_str) != Some(FORMAT) {
-        return Err(Error::Store(format!("{}: metadata \"format\" is not {FORMAT:?}", path.display())));
+        return Err(Error::Store(format!("{}: metadata \"format\" is not {FORMAT:?}", path)));
     }
     let version = field(&meta, path, "format_version")?.as_u64().unwrap_or(0);
     if !READABLE_VERSIONS.contains(&version) {
         return Err(Error::Store(format!(
             "{}: store format version {version}; this tspvol reads version {}",
-            path.display(),
+            path,
             FORMAT_VERSION
         )));
     }
     if meta.get("complete").and_then(Value::as_bool) != Some(true) {
-        return Err(Error::Store(format!("{}: the store is not marked complete", path.display())));
+        return Err(Error::Store(format!("{}: the store is not marked complete", path)));
     }
-    let metadata_err = |e: Error| Error::Store(format!("{}: metadata: {e}", path.display()));
+    let metadata_err = |e: Error| Error::Store(format!("{}: metadata: {e}", path));
     let shape = field(&meta, path, "shape")?;
     let shape: Vec<usize> = shape
         .as_array()
         .filter(|s| s.len() == 4)
         .and_then(|s| s.iter().map(|v| count(v, u32::MAX as u64)).collect::<Option<Vec<_>>>())
-        .ok_or_else(|| Error::Store(format!("{}: metadata \"shape\" {shape} is not a shape", path.display())))?;
+        .ok_or_else(|| Error::Store(format!("{}: metadata \"shape\" {shape} is not a shape", path)))?;
     let (steps, dims) = (shape[0], [shape[3], shape[2], shape[1]]);
     let grid = Grid::new(dims, numbers::<3>(&meta, path, "spacing")?, numbers::<3>(&meta, path, "origin")?)
         .map_err(metadata_err)?;
@@ -723,7 +740,7 @@ pub fn open(path: &Path) -> Result<(Tree, StoreSource, Value)> {
     if !(leaves..=size.max_nodes as u64).contains(&n) {
         return Err(Error::Store(format!(
             "{}: nodes has {n} rows; the metadata's shape and brick give {leaves} leaves, so {leaves} to {} nodes",
-            path.join("nodes/zarr.json").display(),
+            path.shown("nodes/zarr.json"),
             size.max_nodes
         )));
     }
@@ -758,7 +775,7 @@ pub fn open(path: &Path) -> Result<(Tree, StoreSource, Value)> {
     if octree.nodes.len() as u64 != n {
         return Err(Error::Store(format!(
             "{}: nodes has {n} rows, the grid and brick in the metadata give {} nodes",
-            path.join("nodes/zarr.json").display(),
+            path.shown("nodes/zarr.json"),
             octree.nodes.len()
         )));
     }
@@ -771,14 +788,14 @@ pub fn open(path: &Path) -> Result<(Tree, StoreSource, Value)> {
         if row != want {
             return Err(Error::Store(format!(
                 "{}: nodes row {id} is {row:?}, the grid and brick in the metadata give {want:?}",
-                path.display()
+                path
             )));
         }
     }
     let span_rows: Vec<i64> = read_table(path, &SPANS, &shapes[1].1, hash(1))?;
     for (i, span) in time.spans().iter().enumerate() {
         if span_rows[2 * i..2 * i + 2] != [span.a as i64, span.b as i64] {
-            return Err(Error::Store(format!("{}: spans row {i} does not match {steps} steps", path.display())));
+            return Err(Error::Store(format!("{}: spans row {i} does not match {steps} steps", path)));
         }
     }
     let stats: Vec<f64> = read_table(path, &STATS, &shapes[2].1, hash(2))?;
@@ -793,7 +810,7 @@ pub fn open(path: &Path) -> Result<(Tree, StoreSource, Value)> {
     {
         return Err(Error::Store(format!(
             "{}: metadata \"value_range\" {:?} disagrees with the statistics of the whole series ({}, {})",
-            path.display(),
+            path,
             range,
             root[3],
             root[4]
@@ -813,7 +830,7 @@ pub fn open(path: &Path) -> Result<(Tree, StoreSource, Value)> {
                 return Err(Error::Store(format!(
                     "{}: padded_range of leaf {leaf} at step {t} is [{lo}, {hi}], which does not hold the leaf's \
                      own values [{}, {}] (stats)",
-                    path.join(PADDED_RANGE.chunk_file(3)).display(),
+                    path.shown(&PADDED_RANGE.chunk_file(3)),
                     own.min,
                     own.max
                 )));
@@ -828,7 +845,7 @@ pub fn open(path: &Path) -> Result<(Tree, StoreSource, Value)> {
             return Err(Error::Store(format!(
                 "{}: the \"tspvol\" metadata was edited after the store was built: its content hash is {}, \
                  \"hashes\" records {}",
-                path.join("zarr.json").display(),
+                path.shown("zarr.json"),
                 codec::hash_text(found),
                 codec::hash_text(*recorded)
             )));
@@ -847,13 +864,13 @@ pub fn open(path: &Path) -> Result<(Tree, StoreSource, Value)> {
     };
     let layout = tree.octree.layout();
     let source = StoreSource {
-        path: path.to_path_buf(),
+        location: path.clone(),
         bricks: None,
         grid,
         steps,
         side: side as usize,
         layout,
-        identity: identity(path),
+        identity: path.dir().and_then(identity),
         expected: Expected {
             hashes: brick_hash.map(|h| h.into_iter().map(AtomicU64::new).collect()),
             ranges: Some(padded_range),
@@ -865,6 +882,7 @@ pub fn open(path: &Path) -> Result<(Tree, StoreSource, Value)> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::path::PathBuf;
     use crate::brick::StepBricks;
     use crate::tsp::build::{build, BuildOptions};
     use crate::volume::{MemorySeries, StepSource};

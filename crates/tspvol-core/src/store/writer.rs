@@ -5,13 +5,12 @@
 //! place (`lifecycle`) and opens it there.
 
 use std::path::Path;
-use std::sync::Arc;
 
 use serde_json::Value;
-use zarrs::filesystem::FilesystemStore;
 
-use super::lifecycle::Staging;
-use super::{chunk_side, create_bricks, open, open_fs, store_err, write_metadata, write_tables, Expected, StoreSource};
+use super::lifecycle::Stage;
+use super::storage::Location;
+use super::{chunk_side, create_bricks, open_at, write_metadata, write_tables, Expected, StoreSource, Writable};
 use crate::error::{Error, Result};
 use crate::tsp::build::{BuildOptions, Builder, Progress};
 use crate::tsp::Tree;
@@ -21,8 +20,8 @@ use crate::volume::Grid;
 const WRITER_THREADS: usize = 8;
 
 pub struct StoreWriter {
-    staging: Staging,
-    fs: Arc<FilesystemStore>,
+    staging: Stage,
+    fs: Writable,
     builder: Builder,
     /// The bricks array of the partial folder, written through `BrickSink` and read back for
     /// the statistics.
@@ -39,34 +38,17 @@ impl StoreWriter {
     /// a store or an empty folder, removes what killed builds left there, and creates the
     /// partial folder (see `lifecycle`). Dropping the writer before `finish` removes it.
     pub fn create(path: &Path, grid: Grid, steps: usize, options: BuildOptions) -> Result<StoreWriter> {
+        StoreWriter::create_at(&Location::Dir(path.to_path_buf()), grid, steps, options)
+    }
+
+    /// Starts a build of the store at any location: a folder as `create` says, an object
+    /// store as `lifecycle` says (an old store there is removed first).
+    pub fn create_at(target: &Location, grid: Grid, steps: usize, options: BuildOptions) -> Result<StoreWriter> {
         let builder = Builder::new(grid.clone(), steps, options)?;
-        let staging = Staging::begin(path)?;
-        let dir = staging.partial();
-        std::fs::create_dir_all(dir).map_err(|e| store_err(dir, "cannot create the store directory", e))?;
-        let fs = open_fs(dir)?;
-        let side = chunk_side(options.brick);
-        let layout = builder.layout().clone();
-        let array = create_bricks(dir, &fs, layout.len(), steps, side)?;
-        // The content hash of each brick is recorded as it is written; the statistics pass
-        // reads every brick back and checks it against that.
-        let expected =
-            Expected { hashes: Some((0..layout.len() * steps).map(|_| Default::default()).collect()), ranges: None };
-        let bricks = StoreSource {
-            path: dir.to_path_buf(),
-            bricks: Some(array),
-            grid,
-            steps,
-            side,
-            layout,
-            identity: None,
-            expected,
-        };
-        let writers = rayon::ThreadPoolBuilder::new()
-            .num_threads(WRITER_THREADS.max(rayon::current_num_threads()))
-            .thread_name(|i| format!("tspvol-store-writer-{i}"))
-            .build()
-            .map_err(|e| Error::Store(format!("cannot start the store writers: {e}")))?;
-        Ok(StoreWriter { staging, fs, builder, bricks, writers, started: std::time::Instant::now() })
+        let staging = Stage::begin(target)?;
+        let (fs, array) = begin_bricks(&staging.partial(), builder.layout().len(), steps, options)?;
+        let bricks = brick_writer(staging.partial(), array, grid, steps, options, builder.layout().clone());
+        Ok(StoreWriter { staging, fs, builder, bricks, writers: writer_pool()?, started: std::time::Instant::now() })
     }
 
     pub fn grid(&self) -> &Grid {
@@ -87,12 +69,63 @@ impl StoreWriter {
         let StoreWriter { staging, fs, builder, bricks, writers, started } = self;
         drop(writers);
         let tree = builder.finish(&bricks, progress)?;
-        let hashes = write_tables(staging.partial(), &fs, &tree, bricks.recorded_hashes())?;
+        let partial = staging.partial();
+        let hashes = write_tables(&partial, &fs, &tree, bricks.recorded_hashes())?;
         if let Value::Object(map) = &mut attributes {
             map.insert("build_seconds".into(), Value::from(started.elapsed().as_secs_f64()));
         }
-        write_metadata(staging.partial(), &fs, &tree, attributes, hashes)?;
+        write_metadata(&partial, &fs, &tree, attributes, hashes)?;
         let target = staging.commit()?;
-        open(&target)
+        open_at(&target)
+    }
+}
+
+/// Threads that write chunks (see `StoreWriter::writers`).
+pub(super) fn writer_pool() -> Result<rayon::ThreadPool> {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(WRITER_THREADS.max(rayon::current_num_threads()))
+        .thread_name(|i| format!("tspvol-store-writer-{i}"))
+        .build()
+        .map_err(|e| Error::Store(format!("cannot start the store writers: {e}")))
+}
+
+/// Creates the place a build writes (a partial folder) and the `bricks` array's metadata in it.
+pub(super) fn begin_bricks(
+    partial: &Location,
+    leaves: usize,
+    steps: usize,
+    options: BuildOptions,
+) -> Result<(Writable, zarrs::array::Array<dyn zarrs::storage::WritableStorageTraits>)> {
+    if let Some(dir) = partial.dir() {
+        std::fs::create_dir_all(dir)
+            .map_err(|e| super::store_err(partial, "cannot create the store directory", e))?;
+    }
+    let fs = partial.writable()?;
+    let array = create_bricks(partial, &fs, leaves, steps, chunk_side(options.brick))?;
+    Ok((fs, array))
+}
+
+/// The bricks of a build being written at `partial` through `array`: written through
+/// `BrickSink`, which records the content hash of each, and read back for the statistics
+/// (checked against those hashes).
+pub(super) fn brick_writer(
+    partial: Location,
+    array: zarrs::array::Array<dyn zarrs::storage::WritableStorageTraits>,
+    grid: Grid,
+    steps: usize,
+    options: BuildOptions,
+    layout: crate::brick::Layout,
+) -> StoreSource {
+    let expected =
+        Expected { hashes: Some((0..layout.len() * steps).map(|_| Default::default()).collect()), ranges: None };
+    StoreSource {
+        location: partial,
+        bricks: Some(array),
+        grid,
+        steps,
+        side: chunk_side(options.brick),
+        layout,
+        identity: None,
+        expected,
     }
 }

@@ -94,6 +94,16 @@ impl Builder {
         &self.layout
     }
 
+    pub fn octree(&self) -> &Octree {
+        &self.octree
+    }
+
+    /// The finite range of the steps written so far (low above high while none had a finite
+    /// voxel).
+    pub fn value_range(&self) -> [f32; 2] {
+        self.value_range
+    }
+
     /// Checks step `t` (`nz * ny * nx` values, x fastest; finite or NaN), cuts it into
     /// the padded brick of every leaf, parallel over leaves, and puts them into `sink`.
     pub fn write_step(&mut self, t: usize, values: &[f32], sink: &dyn BrickSink) -> Result<()> {
@@ -215,8 +225,17 @@ pub fn build(source: &dyn StepSource, options: BuildOptions, progress: Progress)
     writer.finish(progress)
 }
 
+/// The denominator of the `range` metric for a series' value range (0 when no voxel is finite).
+pub fn metric_range(value_range: [f32; 2]) -> f64 {
+    if value_range[0] <= value_range[1] {
+        value_range[1] as f64 - value_range[0] as f64
+    } else {
+        0.0
+    }
+}
+
 /// The statistics of every (node, span), from the bricks alone once the series' value range
-/// is known.
+/// is known: the per-leaf pass over every leaf (parallel over leaves), then the upward merge.
 fn statistics(
     source: &dyn BrickSource,
     octree: Octree,
@@ -224,25 +243,62 @@ fn statistics(
     options: BuildOptions,
     progress: Progress,
 ) -> Result<Tree> {
-    let grid = source.grid().clone();
-    let steps = source.steps();
-    let range = if value_range[0] <= value_range[1] { value_range[1] as f64 - value_range[0] as f64 } else { 0.0 };
-    let time = TimeTree::new(steps);
-
+    let time = TimeTree::new(source.steps());
     let done = AtomicUsize::new(0);
     let total = octree.leaves.len();
-    let leaves: Vec<LeafStats> = octree
-        .leaves
-        .par_iter()
-        .enumerate()
-        .map(|(leaf, _)| {
-            let result = LeafPass::new(source, leaf, options.metric, range, &time).run();
+    let leaves: Vec<LeafStats> = (0..total)
+        .into_par_iter()
+        .map(|leaf| {
+            let result = leaf_statistics(source, leaf, options.metric, value_range, &time);
             progress(done.fetch_add(1, Ordering::Relaxed) + 1, total);
             result
         })
         .collect::<Result<_>>()?;
+    merge_statistics(source.grid().clone(), source.steps(), octree, leaves, value_range, options)
+}
 
+/// The statistics of one leaf over every span of `time`, from its bricks in `source`: the unit
+/// of work of a build spread over processes (`merge_statistics` puts the leaves together).
+/// `value_range` is the whole series' (the `range` metric's denominator).
+pub fn leaf_statistics(
+    source: &dyn BrickSource,
+    leaf: usize,
+    metric: Metric,
+    value_range: [f32; 2],
+    time: &TimeTree,
+) -> Result<LeafStats> {
+    source.layout().leaf(leaf)?;
+    if time.span(0).steps() != source.steps() {
+        return Err(Error::Shape("the time tree does not span the brick source's steps".into()));
+    }
+    LeafPass::new(source, leaf, metric, metric_range(value_range), time).run()
+}
+
+/// The tree from the statistics of every leaf (`leaf_statistics`, in leaf order): the upward
+/// Chan merge of the moments and the sums of the temporal errors, then the errors per
+/// (node, span). The same arithmetic in the same order wherever the leaves were computed.
+pub fn merge_statistics(
+    grid: Grid,
+    steps: usize,
+    octree: Octree,
+    leaves: Vec<LeafStats>,
+    value_range: [f32; 2],
+    options: BuildOptions,
+) -> Result<Tree> {
+    let range = metric_range(value_range);
+    let time = TimeTree::new(steps);
+    let total = octree.leaves.len();
     let spans = time.len();
+    if leaves.len() != total || leaves.iter().any(|l| !l.fits(spans, steps)) {
+        return Err(Error::Shape(format!(
+            "the leaf statistics do not fit the tree: {} leaves given, the tree has {total} of {spans} spans and \
+             {steps} steps",
+            leaves.len()
+        )));
+    }
+    // Every voxel missing: no range (NaN), and the range metric's denominator is 0.
+    let value_range = if value_range[0] <= value_range[1] { value_range } else { [f32::NAN; 2] };
+
     let nodes = octree.nodes.len();
     let mut moments = vec![Moments::EMPTY; nodes * spans];
     let mut temporal_sum = vec![0.0f64; nodes * spans];
@@ -302,15 +358,60 @@ fn statistics(
     })
 }
 
-struct LeafStats {
-    moments: Vec<Moments>,
+/// One leaf's statistics over every span (preorder), as `leaf_statistics` computes them.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LeafStats {
+    pub moments: Vec<Moments>,
     /// Per span: the sum of the per-voxel temporal errors and the number of voxels in it
     /// (those finite at every step of the span).
-    temporal_sum: Vec<f64>,
-    temporal_voxels: Vec<f64>,
-    padded_range: Vec<[f32; 2]>,
+    pub temporal_sum: Vec<f64>,
+    pub temporal_voxels: Vec<f64>,
+    /// Per step: the finite range of the padded brick.
+    pub padded_range: Vec<[f32; 2]>,
 }
 
+impl LeafStats {
+    fn fits(&self, spans: usize, steps: usize) -> bool {
+        self.moments.len() == spans
+            && self.temporal_sum.len() == spans
+            && self.temporal_voxels.len() == spans
+            && self.padded_range.len() == steps
+    }
+
+    /// Values per span in `to_values`: the five moments, the temporal sum and voxel count.
+    const PER_SPAN: usize = 7;
+
+    /// The statistics as one float64 array (every value exactly; for sending to another
+    /// process): per span count, mean, m2, min, max, temporal sum, temporal voxels; then per
+    /// step the padded range.
+    pub fn to_values(&self) -> Vec<f64> {
+        let mut out = Vec::with_capacity(self.moments.len() * Self::PER_SPAN + self.padded_range.len() * 2);
+        for (s, m) in self.moments.iter().enumerate() {
+            out.extend([m.count, m.mean, m.m2, m.min, m.max, self.temporal_sum[s], self.temporal_voxels[s]]);
+        }
+        out.extend(self.padded_range.iter().flat_map(|r| r.map(|v| v as f64)));
+        out
+    }
+
+    /// The statistics of `to_values` for a series of `steps` steps.
+    pub fn from_values(values: &[f64], steps: usize) -> Result<LeafStats> {
+        let spans = 2 * steps - 1;
+        if steps == 0 || values.len() != spans * Self::PER_SPAN + steps * 2 {
+            return Err(Error::Shape(format!(
+                "leaf statistics of {} values do not fit a series of {steps} steps",
+                values.len()
+            )));
+        }
+        let (per_span, ranges) = values.split_at(spans * Self::PER_SPAN);
+        let rows = per_span.chunks_exact(Self::PER_SPAN);
+        Ok(LeafStats {
+            moments: rows.clone().map(|r| Moments { count: r[0], mean: r[1], m2: r[2], min: r[3], max: r[4] }).collect(),
+            temporal_sum: rows.clone().map(|r| r[5]).collect(),
+            temporal_voxels: rows.map(|r| r[6]).collect(),
+            padded_range: ranges.chunks_exact(2).map(|r| [r[0] as f32, r[1] as f32]).collect(),
+        })
+    }
+}
 /// Per-voxel moments over a span: means, M2s and counts of finite steps, one entry per own voxel.
 struct VoxelMoments {
     mean: Vec<f64>,

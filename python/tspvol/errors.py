@@ -21,6 +21,7 @@ __all__ = [
     "StoreNotFoundError",
     "StoreError",
     "MissingDependencyError",
+    "ClusterError",
 ]
 
 
@@ -67,3 +68,8 @@ class StoreError(InvalidInputError):
 class MissingDependencyError(TspvolError, ImportError):
     """An optional package that reading an input needs (xarray, netCDF4/h5netcdf, h5py, vtk)
     cannot be imported; the message names the extra to install."""
+
+
+class ClusterError(InvalidInputError):
+    """A Dask scheduler that cannot be reached (a bad address, nothing listening, no workers),
+    or a cluster that cannot do what was asked (a store its workers cannot reach)."""

@@ -57,14 +57,17 @@ class Tree:
     Made by :func:`build`; rendered with :class:`tspvol.Renderer`.
     """
 
-    def __init__(self, core: _core.CoreTree, path: str | None = None, metadata: dict | None = None):
+    def __init__(self, core: _core.CoreTree, path: str | None = None, metadata: dict | None = None, location=None):
         self._core = core
         self._path = path
         self._metadata = metadata or {}
+        # Where the store is, as the core takes it: the path, or an object store (a URL).
+        self._location = path if location is None else location
 
     @property
     def path(self) -> str | None:
-        """The store the tree was opened from or written to (None when in memory)."""
+        """The store the tree was opened from or written to: a path or a URL (None when in
+        memory)."""
         return self._path
 
     @property
@@ -101,7 +104,7 @@ class Tree:
             size = [int(layout[f"{a}1"][leaf] - layout[f"{a}0"][leaf]) for a in "zyx"]
             blocks[at] = (leaf, tuple(slice(o, o + n) for o, n in zip(first, size)))
         chunks = ((1,) * T, *(tuple(np.diff(e).tolist()) for e in edges))
-        read = _BrickBlocks(self._core, self._path, blocks)
+        read = _BrickBlocks(self._core, self._location, blocks)
         return da.map_blocks(read, chunks=chunks, dtype=np.float32, meta=np.empty((0, 0, 0, 0), np.float32))
 
     @property
@@ -251,9 +254,10 @@ class _BrickBlocks:
 
 
 @functools.lru_cache(maxsize=8)
-def _opened(path: str):
-    """The core tree of the store at ``path``, opened once per process."""
-    return _core.CoreTree.open(path)[0]
+def _opened(location):
+    """The core tree of the store at ``location`` (a path or an object store), opened once per
+    process."""
+    return _core.CoreTree.open_at(location)[0]
 
 
 def _step(t: Any) -> int:
@@ -286,6 +290,8 @@ def build(
     spacing: Any = None,
     origin: Any = None,
     progress: bool = True,
+    storage_options: dict | None = None,
+    client: Any = None,
 ) -> Tree:
     """Builds a TSP tree from a ``(T, nz, ny, nx)`` array of any integer or float dtype, or
     from a reader (``tspvol.readers.open_reader``) that yields one step at a time.
@@ -306,7 +312,22 @@ def build(
     ``path``, the tree and its bricks are written to a store there (Zarr v3; see
     ``docs/store.md``); the store appears at ``path`` only once complete, and a failed build
     leaves nothing behind.
+
+    ``path`` may be a URL of an object store (``s3://bucket/run.tsp``, read and written
+    through fsspec with ``storage_options``, else the environment's settings): there the old
+    store is removed first and the new one opens only once its last key is written.
+
+    ``client`` (a ``dask.distributed.Client``, or a scheduler address) spreads the build over
+    a cluster's workers (:mod:`tspvol.distributed`): they read the steps, write the chunks
+    and compute each leaf's statistics; this process merges them into the same tree, chunk
+    for chunk and statistic for statistic. ``path`` must then be a place every worker
+    reaches (a shared file system or an object store).
     """
+    if client is not None:
+        from .distributed.build import build as distributed_build
+
+        return distributed_build(data, path, client=client, brick=brick, metric=metric, spacing=spacing,
+                                 origin=origin, progress=progress, storage_options=storage_options)
     brick = None if brick is None else integer(brick, "brick")
     if not isinstance(metric, str):
         raise InputTypeError(f"metric must be a string, got {metric!r}")
@@ -325,9 +346,7 @@ def build(
         brick = _core.default_brick((shape[3], shape[2], shape[1]))
     elif not 0 < brick <= 2**16:  # beyond what usize conversion takes; the core checks the rest
         raise ParameterError(f"brick: must be a power of two from 8 to 128, got {brick}")
-    if path is not None and not isinstance(path, (str, os.PathLike)):
-        raise InputTypeError(f"path must be a string, an os.PathLike or None, got {type(path).__name__}")
-    target = None if path is None else os.path.normpath(os.fspath(path))
+    target = _location(path, storage_options)
     # The core checks the target, writes a store atomically (docs/store.md) or keeps the
     # bricks in memory; this side reads the input one step at a time.
     writer = _core.CoreTreeWriter(target, shape, int(brick), metric, spacing, origin)
@@ -344,7 +363,27 @@ def build(
         # Ctrl-C, a bad step, a full disk: nothing half-written stays behind.
         writer.abort()
         raise
-    return Tree(core, path=target, metadata=json.loads(meta) if target is not None else attributes)
+    return Tree(core, path=_shown(target), metadata=json.loads(meta) if target is not None else attributes,
+                location=target)
+
+
+def _location(path, storage_options):
+    """The core's place for a store at ``path``: a normalised path, an object store for a URL,
+    or None (in memory)."""
+    if path is None:
+        if storage_options:
+            raise InputTypeError("storage_options apply to a store at a URL (s3://...); no path was given")
+        return None
+    from .distributed.storage import ObjectStore, location
+
+    if not isinstance(path, (str, os.PathLike, ObjectStore)):
+        raise InputTypeError(f"path must be a string, an os.PathLike or None, got {type(path).__name__}")
+    return location(path, storage_options)
+
+
+def _shown(location) -> str | None:
+    """The path or URL of a store's place."""
+    return getattr(location, "url", location)
 
 
 def _attributes(reader, data) -> dict:
@@ -413,10 +452,13 @@ def _version() -> str:
 
 
 
-def open(path: str | os.PathLike) -> Tree:  # noqa: A001 - the public name DESIGN.md fixes
-    """Opens a tree stored on disk by ``build(data, path)``."""
-    if not isinstance(path, (str, os.PathLike)):
+def open(path: str | os.PathLike, *, storage_options: dict | None = None) -> Tree:  # noqa: A001 - the public name DESIGN.md fixes
+    """Opens a tree stored by ``build(data, path)``: at a path, or at a URL of an object store
+    (``s3://bucket/run.tsp``, with fsspec's ``storage_options``)."""
+    from .distributed.storage import ObjectStore
+
+    if not isinstance(path, (str, os.PathLike, ObjectStore)):
         raise InputTypeError(f"path must be a string or os.PathLike, got {type(path).__name__}")
-    path = os.path.normpath(os.fspath(path))
-    core, meta = _core.CoreTree.open(path)
-    return Tree(core, path=path, metadata=json.loads(meta))
+    target = _location(path, storage_options)
+    core, meta = _core.CoreTree.open_at(target)
+    return Tree(core, path=_shown(target), metadata=json.loads(meta), location=target)

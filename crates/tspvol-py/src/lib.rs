@@ -7,14 +7,15 @@ use std::sync::Arc;
 
 use numpy::{IntoPyArray, PyArrayMethods, PyReadonlyArray2, PyReadonlyArrayDyn, PyUntypedArrayMethods};
 use pyo3::prelude::*;
-use pyo3::types::PyDict;
+use pyo3::types::{PyBytes, PyDict};
 
 use tspvol_core::brick::{BrickSource, Layout};
 use tspvol_core::render::{
     Camera, Frame, Mode, Projection, RenderSettings, Renderer, Scale, Shading, TransferFunction,
 };
-use tspvol_core::store::{self, StoreWriter};
-use tspvol_core::tsp::build::{BuildOptions, MemoryWriter};
+use tspvol_core::store::parts::{PartsBuild, StepWriter};
+use tspvol_core::store::{self, Location, ObjectStore, StoreWriter};
+use tspvol_core::tsp::build::{BuildOptions, LeafStats, MemoryWriter};
 use tspvol_core::tsp::{Metric, Tree, ViewOrder};
 use tspvol_core::volume::Grid;
 
@@ -47,6 +48,14 @@ impl CoreTree {
     #[staticmethod]
     fn open(py: Python<'_>, path: std::path::PathBuf) -> PyResult<(CoreTree, String)> {
         let (tree, source, meta) = py.detach(|| store::open(&path)).map_err(to_py)?;
+        Ok((CoreTree { tree: Arc::new(tree), source: Arc::new(source) }, meta.to_string()))
+    }
+
+    /// Opens a store at a folder or in an object store (see `LocationArg`).
+    #[staticmethod]
+    fn open_at(py: Python<'_>, location: LocationArg) -> PyResult<(CoreTree, String)> {
+        let location = location.location();
+        let (tree, source, meta) = py.detach(|| store::open_at(&location)).map_err(to_py)?;
         Ok((CoreTree { tree: Arc::new(tree), source: Arc::new(source) }, meta.to_string()))
     }
 
@@ -258,20 +267,19 @@ impl CoreTreeWriter {
     #[new]
     fn new(
         py: Python<'_>,
-        path: Option<std::path::PathBuf>,
+        path: Option<LocationArg>,
         shape: (usize, usize, usize, usize),
         brick: usize,
         metric: &str,
         spacing: [f64; 3],
         origin: [f64; 3],
     ) -> PyResult<Self> {
-        let metric = Metric::parse(metric).map_err(to_py)?;
-        let grid = Grid::new([shape.3, shape.2, shape.1], spacing, origin).map_err(to_py)?;
-        let options = BuildOptions { brick, metric };
+        let (grid, steps, options) = series(shape, brick, metric, spacing, origin)?;
+        let target = path.map(|p| p.location());
         let writer = py
-            .detach(|| match path {
-                None => MemoryWriter::new(grid, shape.0, options).map(Writer::Memory),
-                Some(path) => StoreWriter::create(&path, grid, shape.0, options).map(Writer::Store),
+            .detach(|| match target {
+                None => MemoryWriter::new(grid, steps, options).map(Writer::Memory),
+                Some(target) => StoreWriter::create_at(&target, grid, steps, options).map(Writer::Store),
             })
             .map_err(to_py)?;
         Ok(CoreTreeWriter { writer: Some(writer) })
@@ -321,6 +329,267 @@ impl CoreTreeWriter {
         let writer = self.writer.take();
         py.detach(|| drop(writer));
     }
+}
+
+/// The grid, step count and build options of a series of `shape` (T, nz, ny, nx).
+fn series(
+    shape: (usize, usize, usize, usize),
+    brick: usize,
+    metric: &str,
+    spacing: [f64; 3],
+    origin: [f64; 3],
+) -> PyResult<(Grid, usize, BuildOptions)> {
+    let metric = Metric::parse(metric).map_err(to_py)?;
+    let grid = Grid::new([shape.3, shape.2, shape.1], spacing, origin).map_err(to_py)?;
+    Ok((grid, shape.0, BuildOptions { brick, metric }))
+}
+
+/// An object store implemented in Python (`tspvol.distributed.storage.ObjectStore`, over
+/// fsspec): its methods `get(key, max)` (bytes or None), `put(key, data)`, `delete(key)`,
+/// `is_empty()` and its attribute `url`. Called from any thread; each call takes the GIL.
+struct PyObjects {
+    store: Py<PyAny>,
+    url: String,
+}
+
+/// A Python exception as the core's message: its class and text.
+fn message(_py: Python<'_>, e: PyErr) -> String {
+    e.to_string()
+}
+
+impl ObjectStore for PyObjects {
+    fn get(&self, key: &str, max: u64) -> Result<Option<Vec<u8>>, String> {
+        Python::attach(|py| {
+            let value = self.store.bind(py).call_method1("get", (key, max)).map_err(|e| message(py, e))?;
+            if value.is_none() {
+                return Ok(None);
+            }
+            let bytes = value.cast::<PyBytes>().map_err(|_| format!("{}: get({key}) did not return bytes", self.url))?;
+            Ok(Some(bytes.as_bytes().to_vec()))
+        })
+    }
+
+    fn put(&self, key: &str, value: &[u8]) -> Result<(), String> {
+        Python::attach(|py| {
+            self.store.bind(py).call_method1("put", (key, PyBytes::new(py, value))).map(drop).map_err(|e| message(py, e))
+        })
+    }
+
+    fn delete(&self, key: &str) -> Result<(), String> {
+        Python::attach(|py| self.store.bind(py).call_method1("delete", (key,)).map(drop).map_err(|e| message(py, e)))
+    }
+
+    fn is_empty(&self) -> Result<bool, String> {
+        Python::attach(|py| {
+            self.store.bind(py).call_method0("is_empty").and_then(|v| v.extract::<bool>()).map_err(|e| message(py, e))
+        })
+    }
+
+    fn url(&self) -> String {
+        self.url.clone()
+    }
+}
+
+/// Where a store is, from Python: a path (str or os.PathLike) of a folder, or an object store
+/// object (see `PyObjects`).
+enum LocationArg {
+    Dir(std::path::PathBuf),
+    Objects(Py<PyAny>, String),
+}
+
+impl<'a, 'py> FromPyObject<'a, 'py> for LocationArg {
+    type Error = PyErr;
+
+    fn extract(obj: pyo3::Borrowed<'a, 'py, PyAny>) -> PyResult<Self> {
+        if let Ok(path) = obj.extract::<std::path::PathBuf>() {
+            return Ok(LocationArg::Dir(path));
+        }
+        let url: String = obj.getattr("url")?.extract()?;
+        Ok(LocationArg::Objects(obj.to_owned().unbind(), url))
+    }
+}
+
+impl LocationArg {
+    fn location(self) -> Location {
+        match self {
+            LocationArg::Dir(path) => Location::Dir(path),
+            LocationArg::Objects(store, url) => Location::Objects(Arc::new(PyObjects { store, url })),
+        }
+    }
+}
+
+/// The location as Python gives it back: the folder's path, or the object store object.
+fn location_to_py(py: Python<'_>, location: &Location, given: &Option<Py<PyAny>>) -> PyResult<Py<PyAny>> {
+    match (location, given) {
+        (Location::Dir(path), _) => Ok(path.clone().into_pyobject(py)?.into_any().unbind()),
+        (Location::Objects(_), Some(store)) => Ok(store.clone_ref(py)),
+        (Location::Objects(store), None) => Ok(store.url().into_pyobject(py)?.into_any().unbind()),
+    }
+}
+
+/// A store build driven from here whose bricks are written and whose leaf statistics are
+/// computed elsewhere (`CoreStepWriter`, `leaf_statistics`, in the workers of a cluster): the
+/// target is checked and the place the parts write readied at once; `finish` merges the parts
+/// and puts the store in place; dropping it (or `abort`) removes what was written.
+#[pyclass(module = "tspvol._core")]
+struct CorePartsBuild {
+    build: Option<PartsBuild>,
+    /// The Python object store the build writes to, if any.
+    objects: Option<Py<PyAny>>,
+}
+
+impl CorePartsBuild {
+    fn build(&self) -> PyResult<&PartsBuild> {
+        self.build.as_ref().ok_or_else(finished)
+    }
+}
+
+#[pymethods]
+impl CorePartsBuild {
+    #[new]
+    fn new(
+        py: Python<'_>,
+        location: LocationArg,
+        shape: (usize, usize, usize, usize),
+        brick: usize,
+        metric: &str,
+        spacing: [f64; 3],
+        origin: [f64; 3],
+    ) -> PyResult<Self> {
+        let (grid, steps, options) = series(shape, brick, metric, spacing, origin)?;
+        let objects = match &location {
+            LocationArg::Objects(store, _) => Some(store.clone_ref(py)),
+            LocationArg::Dir(_) => None,
+        };
+        let target = location.location();
+        let build = py.detach(|| PartsBuild::create(&target, grid, steps, options)).map_err(to_py)?;
+        Ok(CorePartsBuild { build: Some(build), objects })
+    }
+
+    /// Where the parts write: a folder's path, or the object store.
+    fn partial(&self, py: Python<'_>) -> PyResult<Py<PyAny>> {
+        location_to_py(py, &self.build()?.partial(), &self.objects)
+    }
+
+    #[getter]
+    fn leaves(&self) -> PyResult<usize> {
+        Ok(self.build()?.leaves())
+    }
+
+    /// `value_ranges`: every writer's (low, high); `brick_hash`: uint64 `[leaf * T + t]`;
+    /// `leaves`: each leaf's float64 statistics (`leaf_statistics`), in leaf order.
+    fn finish(
+        &mut self,
+        py: Python<'_>,
+        value_ranges: Vec<(f32, f32)>,
+        brick_hash: numpy::PyReadonlyArray1<'_, u64>,
+        leaves: Vec<numpy::PyReadonlyArray1<'_, f64>>,
+        attributes: &str,
+    ) -> PyResult<(CoreTree, String)> {
+        let build = self.build.take().ok_or_else(finished)?;
+        let attributes: serde_json::Value = serde_json::from_str(attributes)
+            .map_err(|e| to_py(tspvol_core::Error::parameter("store attributes", e.to_string())))?;
+        let hashes = brick_hash.as_array().to_vec();
+        let steps = hashes.len() / build.leaves().max(1);
+        let stats = leaves
+            .iter()
+            .map(|l| LeafStats::from_values(&l.as_array().to_vec(), steps))
+            .collect::<tspvol_core::Result<Vec<_>>>()
+            .map_err(to_py)?;
+        let ranges: Vec<[f32; 2]> = value_ranges.into_iter().map(|(a, b)| [a, b]).collect();
+        let (tree, source, meta) = py.detach(|| build.finish(&ranges, hashes, stats, attributes)).map_err(to_py)?;
+        Ok((CoreTree { tree: Arc::new(tree), source: Arc::new(source) }, meta.to_string()))
+    }
+
+    /// Drops the build: what was written is removed.
+    fn abort(&mut self, py: Python<'_>) {
+        let build = self.build.take();
+        py.detach(|| drop(build));
+    }
+}
+
+/// Writes the brick chunks of some steps of a `CorePartsBuild` at its `partial()` location.
+#[pyclass(module = "tspvol._core")]
+struct CoreStepWriter {
+    writer: StepWriter,
+}
+
+#[pymethods]
+impl CoreStepWriter {
+    #[new]
+    fn new(
+        py: Python<'_>,
+        partial: LocationArg,
+        shape: (usize, usize, usize, usize),
+        brick: usize,
+        metric: &str,
+        spacing: [f64; 3],
+        origin: [f64; 3],
+    ) -> PyResult<Self> {
+        let (grid, steps, options) = series(shape, brick, metric, spacing, origin)?;
+        let partial = partial.location();
+        let writer = py.detach(|| StepWriter::new(&partial, grid, steps, options)).map_err(to_py)?;
+        Ok(CoreStepWriter { writer })
+    }
+
+    /// Writes step t from a C-contiguous float32 (nz, ny, nx) array; returns the content hash
+    /// of each leaf's brick (uint64, leaf order).
+    fn write_step<'py>(
+        &mut self,
+        py: Python<'py>,
+        t: usize,
+        values: PyReadonlyArrayDyn<'py, f32>,
+    ) -> PyResult<Bound<'py, PyAny>> {
+        let data = values.as_slice().map_err(|e| {
+            to_py(tspvol_core::Error::parameter("step", format!("{t} is not a C-contiguous float32 array: {e}")))
+        })?;
+        let writer = &mut self.writer;
+        let hashes = py.detach(|| writer.write_step(t, data)).map_err(to_py)?;
+        Ok(hashes.into_pyarray(py).into_any())
+    }
+
+    /// (low, high) of the steps written so far (low > high while none had a finite voxel).
+    #[getter]
+    fn value_range(&self) -> (f32, f32) {
+        let [a, b] = self.writer.value_range();
+        (a, b)
+    }
+}
+
+/// The statistics of `leaves` of a `CorePartsBuild` from their chunks at `partial`: one
+/// float64 array per leaf (exact; `CorePartsBuild.finish` takes them back). `hashes` is uint64
+/// `[i * T + t]` for leaf `leaves[i]`.
+#[pyfunction]
+#[allow(clippy::too_many_arguments)]
+fn leaf_statistics<'py>(
+    py: Python<'py>,
+    partial: LocationArg,
+    shape: (usize, usize, usize, usize),
+    brick: usize,
+    metric: &str,
+    spacing: [f64; 3],
+    origin: [f64; 3],
+    leaves: Vec<usize>,
+    hashes: numpy::PyReadonlyArray1<'py, u64>,
+    value_range: (f32, f32),
+) -> PyResult<Vec<Bound<'py, PyAny>>> {
+    let (grid, steps, options) = series(shape, brick, metric, spacing, origin)?;
+    let partial = partial.location();
+    let hashes = hashes.as_array().to_vec();
+    let stats = py
+        .detach(|| {
+            store::parts::leaf_statistics(
+                &partial,
+                grid,
+                steps,
+                options,
+                &leaves,
+                &hashes,
+                [value_range.0, value_range.1],
+            )
+        })
+        .map_err(to_py)?;
+    Ok(stats.into_iter().map(|s| s.to_values().into_pyarray(py).into_any()).collect())
 }
 
 /// A `tspvol.Camera` as the core sees it, read from the object's attributes.
@@ -605,6 +874,9 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<CoreTree>()?;
     m.add_class::<CoreRenderer>()?;
     m.add_class::<CoreTreeWriter>()?;
+    m.add_class::<CorePartsBuild>()?;
+    m.add_class::<CoreStepWriter>()?;
+    m.add_function(wrap_pyfunction!(leaf_statistics, m)?)?;
     m.add_function(wrap_pyfunction!(check_settings, m)?)?;
     m.add_function(wrap_pyfunction!(check_camera, m)?)?;
     m.add_function(wrap_pyfunction!(default_brick, m)?)?;

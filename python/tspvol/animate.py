@@ -180,16 +180,24 @@ def animate(
     writer = MovieWriter(path, float(fps), width, height)
     rows: list[dict[str, Any]] = []
     bar = _bar(len(steps), progress)
+    angles = [0.0 if not orbit else orbit * i / len(steps) for i in range(len(steps))]
+    cameras = [orbit_camera(camera, d) for d in angles] if orbit else None
+    # On a cluster the steps go out in contiguous ranges, one per worker (Renderer.iter_time).
+    clustered = renderer.client is not None and not reference
+    rendered = renderer._frames(steps, spatial_tol, temporal_tol, cameras) if clustered else None
     try:
         for i, t in enumerate(steps):
-            degrees = 0.0 if not orbit else orbit * i / len(steps)
-            if orbit:
-                renderer.camera = orbit_camera(camera, degrees)
-            if reference:
-                frame = renderer.render_reference(int(t))
+            degrees = angles[i]
+            if clustered:
+                frame = next(rendered)
             else:
-                frame = renderer.render(int(t), spatial_tol, temporal_tol)
-            writer.append(labels.draw(frame.to_uint8(), frame.t, renderer.camera))
+                if orbit:
+                    renderer.camera = cameras[i]
+                if reference:
+                    frame = renderer.render_reference(int(t))
+                else:
+                    frame = renderer.render(int(t), spatial_tol, temporal_tol)
+            writer.append(labels.draw(frame.to_uint8(), frame.t, camera if cameras is None else cameras[i]))
             rows.append(_row(i, frame, degrees, times))
             if bar is not None:
                 bar.update(1)
@@ -198,9 +206,11 @@ def animate(
         writer.abort()
         raise
     finally:
+        if rendered is not None:
+            rendered.close()
         if bar is not None:
             bar.close()
-        if orbit:
+        if orbit and not clustered:
             renderer.camera = camera
     if stats_path is not None:
         _write_stats(stats_path, rows)

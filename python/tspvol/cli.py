@@ -375,6 +375,26 @@ class ToleranceOptions(OptionGroup):
 
 
 @dataclass
+class ClusterOptions(OptionGroup):
+    """Where the work runs: this machine, or a Dask cluster."""
+
+    scheduler: Optional[str] = _option(typer.Option(
+        None, "--scheduler", metavar="ADDRESS",
+        help="Run on the Dask cluster whose scheduler is at ADDRESS (tcp://host:8786; started with 'dask scheduler' "
+             "and 'dask worker ADDRESS'). The store must be where every worker reaches it (a shared file system or "
+             "s3://...). Default: this machine.", show_default=False), Optional[str])
+
+    def client(self):
+        """The cluster's client (None without --scheduler), connected now: an address that
+        does not answer fails at once."""
+        if self.scheduler is None:
+            return None
+        from .distributed.cluster import client_for
+
+        return client_for(self.scheduler)
+
+
+@dataclass
 class RendererOptions(OptionGroup):
     reference: bool = _option(typer.Option(
         False, "--reference", help="Use the reference renderer (plain ray march, no tree)."), bool)
@@ -383,10 +403,10 @@ class RendererOptions(OptionGroup):
     threads: Optional[int] = _option(typer.Option(None, min=1, help="Render threads (default: all cores)."),
                                      Optional[int])
 
-    def renderer(self, tree, settings):
+    def renderer(self, tree, settings, client=None):
         import tspvol
 
-        return tspvol.Renderer(tree, settings, memory_budget=self.memory_budget, threads=self.threads)
+        return tspvol.Renderer(tree, settings, memory_budget=self.memory_budget, threads=self.threads, client=client)
 
 
 # ----------------------------------------------------------------------------- trees from INPUT
@@ -416,15 +436,20 @@ def _check_step(t: int, steps: int) -> None:
         raise StepOutOfRangeError(f"step {t} is out of range: the series has steps 0 to {steps - 1}")
 
 
-def _tree_of(spec: str, inputs: InputOptions, show: bool, check_step: Optional[int] = None):
+def _tree_of(spec: str, inputs: InputOptions, show: bool, check_step: Optional[int] = None, client=None):
     """The tree INPUT names, with the array it was built from (None for a store) and the
     physical time of each step when the input has them. A directory is opened as a store when
-    it is one, else read as input files."""
+    it is one, else read as input files; a URL (s3://...) is a store. With a cluster's
+    ``client`` INPUT must be a store (the workers open it)."""
     import numpy as np
 
     import tspvol
+    from .distributed.storage import is_url
 
-    if _is_store(spec):
+    if client is not None and not (_is_store(spec) or is_url(spec)):
+        raise ParameterError(f"--scheduler renders a store that every worker reaches; {spec!r} is not a store: "
+                             "build one first with 'tspvol build INPUT -o STORE --scheduler ...'")
+    if is_url(spec) or _is_store(spec):
         given = inputs.given()
         if given:
             raise ParameterError(f"{spec!r} is a tspvol store, which holds its tree: {', '.join(given)} "
@@ -459,9 +484,10 @@ def _times(source, steps: int):
 @_command
 def build_store(
     input: str = typer.Argument(..., metavar="INPUT", help=INPUT_HELP, show_default=False),
-    out: Path = typer.Option(..., "--out", "-o", help="The store to write (a directory; replaced if it is a store).",
-                             show_default=False),
+    out: str = typer.Option(..., "--out", "-o", help="The store to write: a directory (replaced if it is a store), "
+                            "or an object store URL such as s3://bucket/run.tsp.", show_default=False),
     inputs: InputOptions = None,
+    cluster: ClusterOptions = None,
     progress: Optional[bool] = PROGRESS_OPTION,
 ) -> None:
     """Build the TSP tree of INPUT, reading it one step at a time, and write the tree and its
@@ -470,9 +496,10 @@ def build_store(
     import tspvol
 
     show = _show_progress(progress)
+    client = cluster.client()  # an address that does not answer fails before the input is read
     data = _load(input, inputs, show)
     clock = time.perf_counter()
-    tree = tspvol.build(data, str(out), progress=show, **inputs.build_options())
+    tree = tspvol.build(data, str(out), progress=show, client=client, **inputs.build_options())
     seconds = time.perf_counter() - clock
     mb = tree.data_nbytes / 1e6
     print(f"wrote {out}: {tree.shape[0]} steps of {tree.shape[3]} x {tree.shape[2]} x {tree.shape[1]}, "
@@ -502,14 +529,16 @@ def render(
     view: ViewOptions = None,
     inputs: InputOptions = None,
     renderer_options: RendererOptions = None,
+    cluster: ClusterOptions = None,
     progress: Optional[bool] = PROGRESS_OPTION,
 ) -> None:
     """Render one frame of INPUT to a PNG and print the frame's statistics."""
     _check_png(out)
     settings = view.settings()  # checked before the slow part
     show = _show_progress(progress)
-    tree, _, _ = _tree_of(input, inputs, show, check_step=t)
-    renderer = renderer_options.renderer(tree, settings.replace(camera=view.camera(tree)))
+    client = cluster.client()
+    tree, _, _ = _tree_of(input, inputs, show, check_step=t, client=client)
+    renderer = renderer_options.renderer(tree, settings.replace(camera=view.camera(tree)), client)
     ts, tt = tolerances.spatial_tol, tolerances.temporal_tol
     frame = renderer.render_reference(t) if renderer_options.reference else renderer.render(t, ts, tt)
     if colorbar or label or axes:
@@ -725,6 +754,7 @@ def animate(
     view: ViewOptions = None,
     inputs: InputOptions = None,
     renderer_options: RendererOptions = None,
+    cluster: ClusterOptions = None,
     progress: Optional[bool] = PROGRESS_OPTION,
 ) -> None:
     """Render steps of INPUT to a movie (MP4 or GIF) of exactly WIDTH x HEIGHT, with a
@@ -738,10 +768,11 @@ def animate(
     settings = view.settings()  # checked before the slow part
     show = _show_progress(progress)
 
-    tree, data, times = _tree_of(input, inputs, show)
+    client = cluster.client()
+    tree, data, times = _tree_of(input, inputs, show, client=client)
     del data
     chosen = animation.parse_steps(steps, tree.steps) if steps is not None else range(tree.steps)
-    renderer = renderer_options.renderer(tree, settings.replace(camera=view.camera(tree)))
+    renderer = renderer_options.renderer(tree, settings.replace(camera=view.camera(tree)), client)
     movie = animation.animate(renderer, out, chosen, spatial_tol=tolerances.spatial_tol,
                               temporal_tol=tolerances.temporal_tol, orbit=orbit, fps=fps, colorbar=colorbar,
                               label=label, axes=axes, times=times, stats=True if stats is None else stats,

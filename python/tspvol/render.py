@@ -102,6 +102,15 @@ class Renderer:
     after step t reuses every cached partial image whose time span covers t+1. ``prefetch``
     (default: on for trees read from a store) reads the bricks of the next and previous steps
     on a background thread while a frame is shown.
+
+    ``client`` (a ``dask.distributed.Client`` or a scheduler address) renders on a cluster
+    (:mod:`tspvol.distributed.render`): each worker owns whole subtrees of the octree and keeps
+    its own renderer, bricks and partial images for them (``memory_budget`` and ``threads`` are
+    then each worker's), frames are composited here from one partial image per run of items,
+    and ``iter_time`` gives each worker a contiguous range of steps. The tree must be a store
+    every worker reaches. Frames are the local renderer's (to 1e-6 at tolerance 0, the same items
+    at any tolerance); ``stats`` are summed over the workers, with ``workers`` (per worker: ``ms``,
+    ``bytes_sent``) and ``bytes_sent``.
     """
 
     def __init__(
@@ -121,6 +130,7 @@ class Renderer:
         termination: float = _UNSET,
         threads: int | None = None,
         prefetch: bool | None = None,
+        client: Any = None,
     ):
         if not isinstance(tree, Tree):
             raise InputTypeError(f"tree must be a tspvol.Tree, got {type(tree).__name__}")
@@ -143,10 +153,22 @@ class Renderer:
         if threads is not None and (isinstance(threads, bool) or not isinstance(threads, numbers.Integral) or threads < 1):
             raise ParameterError(f"threads must be a positive integer or None, got {threads!r}")
         if prefetch is None:
-            prefetch = tree.path is not None
-        self._core = _core.CoreRenderer(
-            tree._core, self._settings, budget, None if threads is None else int(threads), bool(prefetch)
-        )
+            prefetch = tree.path is not None and client is None
+        self._cluster = None
+        self._budget, self._threads = budget, None if threads is None else int(threads)
+        if client is not None:
+            from .distributed.render import ClusterRenderer
+
+            # Here only the reference renderer and the compositing of the workers' images run.
+            self._core = _core.CoreRenderer(tree._core, self._settings, 0, self._threads, False)
+            self._cluster = ClusterRenderer(tree, self._settings, client, budget, self._threads)
+        else:
+            self._core = _core.CoreRenderer(tree._core, self._settings, budget, self._threads, bool(prefetch))
+
+    @property
+    def client(self):
+        """The ``dask.distributed.Client`` frames are rendered with (None: this process)."""
+        return None if self._cluster is None else self._cluster.client
 
     # -- settings ---------------------------------------------------------------------------
     @property
@@ -161,6 +183,8 @@ class Renderer:
             raise InputTypeError(f"settings must be a tspvol.RenderSettings, got {type(settings).__name__}")
         resolved = settings.resolve(self._tree)
         self._core.set_settings(resolved)  # checks everything first, then applies it all
+        if self._cluster is not None:
+            self._cluster.set_settings(resolved)  # once to every worker
         self._settings = resolved
 
     def _change(self, **changes) -> None:
@@ -259,19 +283,26 @@ class Renderer:
 
     @property
     def cache_usage(self) -> dict[str, int]:
-        """Bytes used and allowed by the cache, and its entry count."""
-        used, budget, entries = self._core.cache_usage()
+        """Bytes used and allowed by the cache, and its entry count (summed over the workers of
+        a cluster)."""
+        used, budget, entries = (self._cluster or self._core).cache_usage()
         return {"bytes": used, "budget": budget, "entries": entries}
 
     def clear_cache(self) -> None:
-        self._core.clear_cache()
+        (self._cluster or self._core).clear_cache()
 
     # -- rendering --------------------------------------------------------------------------
     def render(self, t: int, spatial_tol: float = 0.0, temporal_tol: float = 0.0) -> Frame:
         """The frame at step ``t`` with the given tolerances (0 and 0 render the exact image)."""
         ts = _tolerance(spatial_tol, "spatial_tol")
         tt = _tolerance(temporal_tol, "temporal_tol")
-        image, stats = self._core.render(_step(t), ts, tt)
+        if self._cluster is not None:
+            step = _step(t)
+            if not 0 <= step < self._tree.steps:  # the core's own error, before any worker is asked
+                self._core.render(step, ts, tt)
+            image, stats = self._cluster.render(step, ts, tt, self._core.composite)
+        else:
+            image, stats = self._core.render(_step(t), ts, tt)
         return Frame(image, stats, int(t), self.background, spatial_tol=ts, temporal_tol=tt)
 
     def render_reference(self, t: int) -> Frame:
@@ -290,6 +321,21 @@ class Renderer:
         _tolerance(temporal_tol, "temporal_tol")
         return self._frames(steps, spatial_tol, temporal_tol)
 
-    def _frames(self, steps, spatial_tol, temporal_tol) -> Iterator[Frame]:
+    def _frames(self, steps, spatial_tol, temporal_tol, cameras=None) -> Iterator[Frame]:
+        """Frames over ``steps``; on a cluster, contiguous ranges of the steps per worker
+        (``cameras``, when given, is each frame's camera)."""
+        if self._cluster is None:
+            for i, t in enumerate(steps):
+                if cameras is not None:
+                    self.camera = cameras[i]
+                yield self.render(t, spatial_tol, temporal_tol)
+            return
+        from .distributed.render import frames
+
+        steps = [_step(t) for t in steps]
         for t in steps:
-            yield self.render(t, spatial_tol, temporal_tol)
+            if not 0 <= t < self._tree.steps:
+                self._core.render(t, spatial_tol, temporal_tol)  # the core's error
+        for t, image, stats in frames(self._tree, self._settings, self._cluster.client, steps, spatial_tol,
+                                      temporal_tol, self._budget, self._threads, cameras):
+            yield Frame(image, stats, t, self.background, spatial_tol=spatial_tol, temporal_tol=temporal_tol)

@@ -35,13 +35,14 @@ def client_for(client: Any, timeout: float = CONNECT_TIMEOUT):
         address = client.strip()
         if not address or any(c.isspace() for c in address):
             raise ClusterError(f"scheduler: {client!r} is not an address such as tcp://127.0.0.1:8786")
+        _probe(address, timeout)
         try:
             made = distributed.Client(address, timeout=f"{timeout}s", set_as_default=False)
-        except (OSError, TimeoutError, ValueError, TypeError) as exc:
-            reason = " ".join(str(exc).split()) or type(exc).__name__
+        except Exception as exc:  # noqa: BLE001 - whatever answered, it is not a scheduler we can use
+            reason = " ".join(str(exc).split())[:200] or type(exc).__name__
             raise ClusterError(
-                f"scheduler: cannot reach {address} within {timeout:g} s ({reason}); start one with "
-                "'dask scheduler' and workers with 'dask worker ADDRESS'"
+                f"scheduler: {address} did not answer as a Dask scheduler within {timeout:g} s ({reason}); start one "
+                "with 'dask scheduler' and workers with 'dask worker ADDRESS'"
             ) from None
     else:
         raise InputTypeError(
@@ -53,6 +54,30 @@ def client_for(client: Any, timeout: float = CONNECT_TIMEOUT):
         except (OSError, TimeoutError) as exc:
             raise ClusterError(f"scheduler {made.scheduler.address}: no worker joined within {timeout:g} s") from exc
     return made
+
+
+def _probe(address: str, timeout: float) -> None:
+    """Refuses at once an address that is malformed, or a TCP address where nothing listens."""
+    import socket
+
+    from distributed.comm.addressing import normalize_address, parse_address, parse_host_port
+
+    hint = "start one with 'dask scheduler' and workers with 'dask worker ADDRESS'"
+    try:
+        scheme, where = parse_address(normalize_address(address))
+        from distributed.comm.registry import backends
+
+        if scheme not in backends:
+            raise ValueError(f"unknown scheme {scheme!r}; known: {', '.join(sorted(backends))}")
+        host, port = parse_host_port(where) if scheme in ("tcp", "tls") else (None, None)
+    except (ValueError, TypeError) as exc:
+        raise ClusterError(f"scheduler: {address!r} is not an address such as tcp://127.0.0.1:8786 ({exc})") from None
+    if host is None:
+        return
+    try:
+        socket.create_connection((host, port), timeout=timeout).close()
+    except OSError as exc:
+        raise ClusterError(f"scheduler: cannot reach {address} within {timeout:g} s ({exc}); {hint}") from None
 
 
 def workers(client) -> list[str]:

@@ -173,6 +173,8 @@ def _write_steps(partial, series, steps, start: int, stop: int):
     hashes = []
     for t in range(start, stop):
         values = _tree._float32(source.read(t, start))
+        if not values.flags.aligned:  # a buffer as it came off the network
+            values = values.copy()
         if values.shape != tuple(series[0][1:]):
             raise ShapeError(f"step {t} has shape {values.shape}, the series has (nz, ny, nx) = {tuple(series[0][1:])}")
         hashes.append(writer.write_step(t, values))

@@ -333,4 +333,7 @@ def frames(tree, settings, client, steps: Iterable[int], spatial_tol: float, tem
             yield from future.result()
             future.release()
     finally:
-        client.cancel(futures)
+        try:
+            client.cancel(futures)
+        except Exception:  # noqa: BLE001 - the client may be closing
+            pass

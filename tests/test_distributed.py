@@ -1,0 +1,225 @@
+"""tspvol on a Dask cluster: a LocalCluster on loopback (two worker processes of one thread
+each, started once for the module), against the same work done in this process.
+
+- a build on the cluster gives the local build's statistics to the bit and its chunk files
+  byte for byte (from an array, a dask array and a reader; odd sizes, spacing, missing voxels);
+  a build that fails on a worker leaves nothing that opens;
+- animations over step ranges per worker give the local frames, at tolerance 0 and above, also
+  when a worker is killed in the middle, and under a budget too small for the bricks;
+- sort-last frames (subtrees owned by workers) give the local frames and the same items and
+  reuse counts summed over the workers;
+- bad and silent scheduler addresses are refused with exit code 2.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import tspvol
+from tspvol.errors import ClusterError, NonFiniteError
+
+distributed = pytest.importorskip("distributed")
+
+from tspvol.distributed.render import ownership, runs  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def client():
+    cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                       dashboard_address=None, env={"RAYON_NUM_THREADS": "1"})
+    c = distributed.Client(cluster)
+    yield c
+    c.close()
+    cluster.close()
+
+
+def series(steps=6, nx=29, ny=14, nz=11, missing=True):
+    data = tspvol.datasets.shock_wave(nx=nx, ny=ny, nz=nz, steps=steps).astype(np.float32)
+    if missing:
+        data[:, :3, :4, :5] = np.nan  # a missing corner (land), in every step
+        data[2, 5, 6, 7] = np.nan  # and one voxel at one step only
+    return data
+
+
+def files(root: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+def same_stats(a, b) -> None:
+    sa, sb = a.stats(), b.stats()
+    for k in sa:
+        assert np.array_equal(sa[k], sb[k], equal_nan=True), k
+
+
+class StepReader:
+    """A reader as tspvol.readers make them: the workers read their steps themselves."""
+
+    def __init__(self, data, fail_at=None):
+        self.data, self.fail_at = data, fail_at
+        self.shape, self.dtype = data.shape, data.dtype
+        self.description = "test reader"
+        self.spacing = (0.5, 1.0, 2.0)
+
+    def read_step(self, t):
+        if t == self.fail_at:
+            raise OSError(f"step {t} cannot be read")
+        return self.data[t]
+
+
+def test_a_build_on_the_cluster_equals_the_local_build_chunk_for_chunk(client, tmp_path):
+    data = series()
+    local = tspvol.build(data, tmp_path / "local.tsp", brick=8, spacing=(0.5, 1.0, 2.0), progress=False)
+    inputs = {
+        "array": data,
+        "dask": __import__("dask.array").array.from_array(data, chunks=(2, 7, -1, -1)),
+        "reader": StepReader(data),
+    }
+    for name, source in inputs.items():
+        built = tspvol.build(source, tmp_path / f"{name}.tsp", brick=8, spacing=(0.5, 1.0, 2.0), client=client,
+                             progress=False)
+        same_stats(built, local)
+        reopened = tspvol.open(tmp_path / f"{name}.tsp")
+        same_stats(reopened, local)
+        assert reopened.metadata["built_by_workers"] == 2
+        a, b = files(tmp_path / "local.tsp"), files(tmp_path / f"{name}.tsp")
+        del a["zarr.json"], b["zarr.json"]  # the metadata says when and how it was built
+        assert a == b, name
+        assert sum(k.startswith("bricks/c/") for k in a) == len(local.nodes()["node"][local.nodes()["leaf"]]) * 6
+    for t in range(6):
+        np.testing.assert_array_equal(reopened.read_step(t), data[t])
+
+
+def test_a_failed_build_on_the_cluster_leaves_nothing(client, tmp_path):
+    data = series(steps=5)
+    target = tmp_path / "s.tsp"
+    with pytest.raises(OSError, match="step 3 cannot be read"):
+        tspvol.build(StepReader(data, fail_at=3), target, brick=8, client=client, progress=False)
+    bad = data.copy()
+    bad[4, 1, 2, 3] = np.inf
+    with pytest.raises(NonFiniteError, match="step 4"):
+        tspvol.build(bad, target, brick=8, client=client, progress=False)
+    assert os.listdir(tmp_path) == []
+    # A store that was there stays as it was.
+    tspvol.build(data, target, brick=8, client=client, progress=False)
+    with pytest.raises(NonFiniteError):
+        tspvol.build(bad, target, brick=8, client=client, progress=False)
+    assert sorted(os.listdir(tmp_path)) == ["s.tsp"]
+    assert tspvol.open(target).shape == data.shape
+
+
+@pytest.fixture(scope="module")
+def store(tmp_path_factory):
+    path = tmp_path_factory.mktemp("stores") / "run.tsp"
+    tspvol.build(series(steps=8, nx=33, ny=17, nz=15), path, brick=8, spacing=(1.0, 0.75, 1.5), progress=False)
+    return tspvol.open(path)
+
+
+def settings_for(tree, **changes):
+    tf = tspvol.TransferFunction("viridis", [(0.2, 0.0), (0.9, 0.08), (1.6, 0.2)], range=(0.0, 1.6))
+    return tspvol.RenderSettings(48, 40, tspvol.Camera.orbit(tree, azimuth=35, elevation=25), tf, **changes)
+
+
+def local_frames(tree, settings, steps, ts, tt, budget=None):
+    r = tspvol.Renderer(tree, settings, memory_budget=budget)
+    return [r.render(t, ts, tt) for t in steps]
+
+
+@pytest.mark.parametrize("ts, tt", [(0.0, 0.0), (0.05, 0.02)])
+def test_an_animation_over_step_ranges_equals_the_local_one(client, store, ts, tt):
+    settings = settings_for(store)
+    want = local_frames(store, settings, range(8), ts, tt)
+    r = tspvol.Renderer(store, settings, client=client)
+    got = list(r.iter_time(range(8), ts, tt))
+    assert [f.t for f in got] == list(range(8))
+    for g, w in zip(got, want):
+        np.testing.assert_allclose(g.image, w.image, atol=1e-6, rtol=0)
+        for k in ("items_mean", "items_data", "items_skipped"):
+            assert g.stats[k] == w.stats[k]
+    if tt > 0:
+        # Each worker's range starts cold and then reuses what its steps share.
+        assert sum(f.stats["images_reused"] for f in got) > 0
+
+
+def test_a_worker_killed_in_the_middle_of_an_animation_still_gives_every_frame(client, store, monkeypatch):
+    from tspvol.distributed import render as cluster_render
+
+    monkeypatch.setattr(cluster_render, "FRAMES_PER_TASK", 2)
+    settings = settings_for(store)
+    want = local_frames(store, settings, range(8), 0.0, 0.01)
+    frames = tspvol.Renderer(store, settings, client=client).iter_time(range(8), 0.0, 0.01)
+    got = [next(frames)]
+    victim = sorted(client.scheduler_info()["workers"])[-1]
+    client.run(os._exit, 1, workers=[victim], on_error="ignore")  # the nanny starts another; its tasks go elsewhere
+    got.extend(frames)
+    assert [f.t for f in got] == list(range(8))
+    for g, w in zip(got, want):
+        np.testing.assert_allclose(g.image, w.image, atol=1e-6, rtol=0)
+    client.wait_for_workers(2, timeout=60)
+
+
+def test_a_worker_whose_budget_is_too_small_for_its_bricks_pages(client, store):
+    settings = settings_for(store)
+    want = local_frames(store, settings, range(8), 0.0, 0.0)
+    # Room for a few padded 11^3 bricks at a time: each frame reads its bricks again.
+    budget = 6 * 11**3 * 4
+    got = list(tspvol.Renderer(store, settings, client=client, memory_budget=budget).iter_time(range(8)))
+    for g, w in zip(got, want):
+        np.testing.assert_allclose(g.image, w.image, atol=1e-6, rtol=0)
+        assert g.stats["cache_bytes"] <= budget
+    leaves = int(store.nodes()["leaf"].sum())
+    assert sum(f.stats["bricks_loaded"] for f in got) >= 8 * 0.5 * leaves
+
+
+def test_the_octree_is_dealt_out_in_whole_subtrees_balanced_by_bricks(store):
+    nodes = store.nodes()
+    for owners in (1, 2, 3):
+        owner, subtree, cut = ownership(nodes, owners)
+        assert set(owner) == set(range(owners))
+        leaf = nodes["leaf"]
+        counts = np.bincount(owner[leaf], minlength=owners)
+        assert counts.max() - counts.min() <= max(counts) // 2 + 1  # near balance at this size
+        # A subtree's nodes share its root's owner; children of an inner node below the cut too.
+        below = subtree >= 0
+        assert np.array_equal(owner[below], owner[subtree[below]])
+    items = store.select(3, 0.0, 0.0, settings_for(store).camera)
+    owner, subtree, _ = ownership(nodes, 2)
+    cut = runs(items, owner, subtree)
+    covered = np.concatenate([np.arange(len(items["node"]))[s] for _, s in cut])
+    assert np.array_equal(covered, np.arange(len(items["node"])))  # in order, every item once
+    for o, s in cut:
+        assert len(set(subtree[items["node"][s]])) == 1 and set(owner[items["node"][s]]) == {o}
+
+
+def _cli(*args, timeout=60):
+    return subprocess.run([sys.executable, "-m", "tspvol.cli", *args], capture_output=True, text=True,
+                          timeout=timeout, env={**os.environ, "PYTHONWARNINGS": "ignore"})
+
+
+@pytest.mark.parametrize("command, address, words", [
+    ("build", "tcp://127.0.0.1:1", "cannot reach tcp://127.0.0.1:1"),
+    ("render", "127.0.0.1", "not an address"),
+    ("animate", "foo://127.0.0.1:1", "unknown scheme"),
+])
+def test_bad_and_unreachable_schedulers_exit_2_with_one_line(command, address, words, tmp_path):
+    out = {"build": "s.tsp", "render": "f.png", "animate": "m.gif"}[command]
+    done = _cli(command, "shock_wave:16x8x8x2", "-o", str(tmp_path / out), "--scheduler", address)
+    assert done.returncode == 2, done.stderr
+    assert words in done.stderr and "Traceback" not in done.stderr
+    assert len(done.stderr.strip().splitlines()) == 1
+    assert os.listdir(tmp_path) == []
+
+
+def test_the_api_refuses_what_a_cluster_cannot_do(client, store):
+    with pytest.raises(ClusterError, match="cannot reach"):
+        tspvol.build(series(steps=3), "/tmp/never.tsp", client="tcp://127.0.0.1:1")
+    memory = tspvol.build(series(steps=3), brick=8, progress=False)
+    with pytest.raises(ClusterError, match="in memory"):
+        tspvol.Renderer(memory, settings_for(memory), client=client)
+    with pytest.raises(tspvol.errors.ParameterError, match="path"):
+        tspvol.build(series(steps=3), None, client=client)

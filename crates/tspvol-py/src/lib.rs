@@ -800,6 +800,15 @@ fn frame_to_py<'py>(py: Python<'py>, frame: Frame) -> PyResult<(Bound<'py, PyAny
     Ok((image.into_any(), d))
 }
 
+impl Drop for CoreRenderer {
+    /// Stops the read-ahead thread without the GIL: a read it waits on may call into Python
+    /// (an object store), which needs the GIL that this thread would otherwise hold.
+    fn drop(&mut self) {
+        let renderer = &mut self.renderer;
+        Python::attach(|py| py.detach(|| renderer.set_prefetch(false)));
+    }
+}
+
 #[pymethods]
 impl CoreRenderer {
     #[new]

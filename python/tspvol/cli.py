@@ -706,6 +706,7 @@ def serve(
     max_size: int = typer.Option(2048, min=8, max=16384, help="Largest image side a page may ask for, in pixels."),
     threads: Optional[int] = typer.Option(None, min=1, help="Render threads per frame (default: all cores)."),
     inputs: InputOptions = None,
+    cluster: ClusterOptions = None,
     progress: Optional[bool] = PROGRESS_OPTION,
 ) -> None:
     """Serve a viewer of INPUT at http://HOST:PORT/: time slider and playback, tolerance
@@ -719,14 +720,16 @@ def serve(
     sock = bind(host, port)  # before the build, so that a port in use fails at once
     try:
         show = _show_progress(progress)
-        tree, data, times = _tree_of(input, inputs, show)
+        client = cluster.client()
+        tree, data, times = _tree_of(input, inputs, show, client=client)
         url = server_address(sock)
 
         def ready() -> None:
             typer.echo(f"tspvol viewer of {input} at {url} (Ctrl-C stops it)")
 
         application = create_app(tree, data=data, title=input, times=times, memory_budget=budget,
-                                 max_sessions=sessions, max_side=max_size, threads=threads, on_ready=ready)
+                                 max_sessions=sessions, max_side=max_size, threads=threads, on_ready=ready,
+                                 client=client)
         del data
     except BaseException:
         sock.close()

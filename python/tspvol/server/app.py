@@ -129,7 +129,7 @@ class Viewer:
                  memory_budget: int | str = DEFAULT_SESSION_BUDGET, max_sessions: int = DEFAULT_MAX_SESSIONS,
                  max_side: int = 2048, threads: int | None = None, workers: int = 4,
                  max_samples: int = DEFAULT_MAX_SAMPLES, queue_timeout: float = DEFAULT_QUEUE_TIMEOUT,
-                 idle_timeout: float = DEFAULT_IDLE_TIMEOUT):
+                 idle_timeout: float = DEFAULT_IDLE_TIMEOUT, client=None):
         if not isinstance(tree, Tree):
             raise TypeError(f"the viewer needs a tspvol.Tree, got {type(tree).__name__}")
         _positive_int(max_sessions, "max_sessions")
@@ -155,7 +155,8 @@ class Viewer:
         # the cores evenly (in one shared pool, a big frame's tasks run before a small one's).
         threads = threads if threads is not None else len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
         self.sessions = SessionPool(tree, budget=memory_budget, max_sessions=max_sessions, threads=threads,
-                                    scheduler=self.scheduler, times=times, idle_timeout=_positive(idle_timeout, "idle_timeout"))
+                                    scheduler=self.scheduler, times=times, idle_timeout=_positive(idle_timeout, "idle_timeout"),
+                                    client=client)
         self.slices = slices.StepReader(tree)
         self.slice_pool = ThreadPoolExecutor(1, thread_name_prefix="tspvol-slice")
         self.counts = {"frames": 0, "refused_busy": 0, "refused_samples": 0, "cancelled": 0, "ahead_dropped": 0}
@@ -238,7 +239,7 @@ def create_app(tree: Tree, *, data=None, title: str | None = None, times=None,
                max_side: int = 2048, threads: int | None = None, workers: int = 4,
                on_ready: Callable[[], None] | None = None, max_samples: int = DEFAULT_MAX_SAMPLES,
                queue_timeout: float = DEFAULT_QUEUE_TIMEOUT, idle_timeout: float = DEFAULT_IDLE_TIMEOUT,
-               allowed_hosts=()):
+               allowed_hosts=(), client=None):
     """The viewer application for ``tree``.
 
     ``data`` (the series the tree was built from, optional) gives the page an exact histogram;
@@ -250,11 +251,14 @@ def create_app(tree: Tree, *, data=None, title: str | None = None, times=None,
     (default: every core). ``max_side`` bounds the image size a request may ask for and
     ``max_samples`` a frame's estimated samples. ``allowed_hosts``: host names the Host header
     may give besides the loopback ones (:mod:`tspvol.server.hosts`). ``on_ready`` is called once
-    the application has started.
+    the application has started. ``client`` (a ``dask.distributed.Client``) renders every
+    page's frames on that cluster (``tspvol.Renderer(..., client=)``; ``memory_budget`` and
+    ``threads`` are then each worker's).
     """
     viewer = Viewer(tree, data=data, title=title, times=times, memory_budget=memory_budget,
                     max_sessions=max_sessions, max_side=max_side, threads=threads, workers=workers,
-                    max_samples=max_samples, queue_timeout=queue_timeout, idle_timeout=idle_timeout)
+                    max_samples=max_samples, queue_timeout=queue_timeout, idle_timeout=idle_timeout,
+                    client=client)
 
     @asynccontextmanager
     async def lifespan(app):

@@ -126,8 +126,8 @@ class _Slot:
     """A renderer made on first use and the view its settings hold. The scheduler runs one job
     per slot at a time; the lock only guards against a caller outside it."""
 
-    def __init__(self, tree: Tree, budget: int, threads: int | None):
-        self.tree, self.budget, self.threads = tree, budget, threads
+    def __init__(self, tree: Tree, budget: int, threads: int | None, client=None):
+        self.tree, self.budget, self.threads, self.client = tree, budget, threads, client
         self.renderer: Renderer | None = None
         self.view: View | None = None
         self.lock = threading.Lock()
@@ -138,7 +138,7 @@ class _Slot:
         changed."""
         if self.renderer is None:
             self.renderer = Renderer(self.tree, view.render_settings(self.tree), memory_budget=self.budget,
-                                     threads=self.threads)
+                                     threads=self.threads, client=self.client)
             self.view = view
             return None
         changed = view.changed(self.view)
@@ -154,16 +154,17 @@ class _Slot:
 class Session:
     """The renderers, ready frames and recent frames of one page."""
 
-    def __init__(self, sid: str, tree: Tree, budget: int, threads: int | None, scheduler: Scheduler, times=None):
+    def __init__(self, sid: str, tree: Tree, budget: int, threads: int | None, scheduler: Scheduler, times=None,
+                 client=None):
         self.sid = sid
         self.tree = tree
         self.budget = budget
         self.times = times
         self._scheduler = scheduler
         self._slots = {
-            "main": _Slot(tree, budget, threads),
-            "preview": _Slot(tree, max(MIN_BUDGET, int(budget * PREVIEW_BUDGET_FRACTION)), threads),
-            "exact": _Slot(tree, max(MIN_BUDGET, int(budget * EXACT_BUDGET_FRACTION)), threads),
+            "main": _Slot(tree, budget, threads, client),
+            "preview": _Slot(tree, max(MIN_BUDGET, int(budget * PREVIEW_BUDGET_FRACTION)), threads, client),
+            "exact": _Slot(tree, max(MIN_BUDGET, int(budget * EXACT_BUDGET_FRACTION)), threads, client),
         }
         self._ready_budget = max(MIN_BUDGET, int(budget * READY_BUDGET_FRACTION))
         self._state = threading.Lock()  # everything below
@@ -350,8 +351,9 @@ class SessionPool:
     :meth:`release`), or None when the page must wait (call again later, or :meth:`leave`)."""
 
     def __init__(self, tree: Tree, *, budget: int | str, max_sessions: int, threads: int | None,
-                 scheduler: Scheduler, times=None, idle_timeout: float = DEFAULT_IDLE_TIMEOUT):
+                 scheduler: Scheduler, times=None, idle_timeout: float = DEFAULT_IDLE_TIMEOUT, client=None):
         self.tree = tree
+        self.client = client
         self.budget = _units.parse_bytes(budget, "memory budget")
         self.max_sessions = max_sessions
         self.idle_timeout = idle_timeout
@@ -380,7 +382,8 @@ class SessionPool:
                     return None
                 if self._waiting:
                     self._waiting.popleft()
-                session = Session(sid, self.tree, self.budget, self.threads, self._scheduler, self.times)
+                session = Session(sid, self.tree, self.budget, self.threads, self._scheduler, self.times,
+                                  client=self.client)
                 self._sessions[sid] = session
             session.inflight += 1
             return session

@@ -223,3 +223,58 @@ def test_the_api_refuses_what_a_cluster_cannot_do(client, store):
         tspvol.Renderer(memory, settings_for(memory), client=client)
     with pytest.raises(tspvol.errors.ParameterError, match="path"):
         tspvol.build(series(steps=3), None, client=client)
+
+
+sort_last = pytest.mark.skipif(not hasattr(tspvol._core.CoreRenderer, "render_items"),
+                               reason="the core has no renderer entry point for a list of items yet")
+
+
+@sort_last
+@pytest.mark.parametrize("mode", ["composite", "mip"])
+def test_sort_last_frames_equal_local_frames_at_tolerance_0(client, store, mode):
+    settings = settings_for(store, mode=mode, shading=(mode == "composite"))
+    want = local_frames(store, settings, range(0, 8, 3), 0.0, 0.0)
+    r = tspvol.Renderer(store, settings, client=client)
+    for w in want:
+        g = r.render(w.t, 0.0, 0.0)
+        np.testing.assert_allclose(g.image, w.image, atol=1e-6, rtol=0)
+        for k in ("items_mean", "items_data", "items_skipped", "images_rendered", "samples"):
+            assert g.stats[k] == w.stats[k], k
+        assert set(g.stats["workers"]) == set(client.scheduler_info()["workers"])
+        assert g.stats["bytes_sent"] == sum(v["bytes_sent"] for v in g.stats["workers"].values()) > 0
+
+
+@sort_last
+def test_sort_last_over_an_animation_selects_and_reuses_as_the_local_renderer(client, store):
+    settings = settings_for(store)
+    local = tspvol.Renderer(store, settings)
+    r = tspvol.Renderer(store, settings, client=client)
+    for ts, tt in [(0.03, 0.02), (0.0, 0.05)]:
+        local.clear_cache()
+        r.clear_cache()
+        for t in range(8):
+            w, g = local.render(t, ts, tt), r.render(t, ts, tt)
+            np.testing.assert_allclose(g.image, w.image, atol=1e-6, rtol=0)
+            for k in ("items_mean", "items_data", "items_skipped", "images_reused", "images_rendered"):
+                assert g.stats[k] == w.stats[k], (t, k)
+    assert sum(local.render(t, 0.0, 0.05).stats["images_reused"] for t in range(8)) > 0
+    # A settings change reaches each worker once, whatever the frames after it.
+    before = r._cluster.settings_received()
+    r.camera = tspvol.Camera.orbit(store, azimuth=80, elevation=10)
+    local.camera = r.camera
+    for t in range(3):
+        np.testing.assert_allclose(r.render(t).image, local.render(t).image, atol=1e-6, rtol=0)
+    assert [a - b for a, b in zip(r._cluster.settings_received(), before)] == [1, 1]
+
+
+@sort_last
+def test_sort_last_pages_under_a_small_budget_per_worker(client, store):
+    settings = settings_for(store)
+    budget = 6 * 11**3 * 4
+    r = tspvol.Renderer(store, settings, client=client, memory_budget=budget)
+    want = local_frames(store, settings, range(4), 0.0, 0.0)
+    for w in want:
+        g = r.render(w.t)
+        np.testing.assert_allclose(g.image, w.image, atol=1e-6, rtol=0)
+    used, allowed, _ = r._cluster.cache_usage()
+    assert allowed == 2 * budget and used <= allowed

@@ -278,3 +278,25 @@ def test_sort_last_pages_under_a_small_budget_per_worker(client, store):
         np.testing.assert_allclose(g.image, w.image, atol=1e-6, rtol=0)
     used, allowed, _ = r._cluster.cache_usage()
     assert allowed == 2 * budget and used <= allowed
+
+
+def test_the_command_line_builds_and_animates_on_the_cluster(client, tmp_path):
+    address = client.scheduler.address
+    spec, options = "shock_wave:40x12x10x5", ["--brick", "8"]
+    done = _cli("build", spec, "-o", str(tmp_path / "c.tsp"), *options, "--scheduler", address, "--no-progress")
+    assert done.returncode == 0, done.stderr
+    local = tspvol.build(tspvol.datasets.shock_wave(nx=40, ny=12, nz=10, steps=5), tmp_path / "l.tsp", brick=8,
+                         progress=False)
+    same_stats(tspvol.open(tmp_path / "c.tsp"), local)
+    movie = ["-o", None, "--width", "40", "--height", "30", "--tt", "0.01", "--no-colorbar", "--no-progress"]
+    for name, extra in [("c.gif", ["--scheduler", address]), ("l.gif", [])]:
+        movie[1] = str(tmp_path / name)
+        done = _cli("animate", str(tmp_path / "c.tsp"), *movie, *extra)
+        assert done.returncode == 0, done.stderr
+        assert done.stdout.startswith("5 frames 40x30")
+    import imageio.v3 as iio
+
+    assert np.array_equal(iio.imread(tmp_path / "c.gif"), iio.imread(tmp_path / "l.gif"))
+    csv = [(tmp_path / n).read_text().splitlines() for n in ("c.stats.csv", "l.stats.csv")]
+    items = [[row.split(",")[8:11] for row in rows[1:]] for rows in csv]
+    assert items[0] == items[1]

@@ -84,7 +84,7 @@ def build(
         with _tree._progress_bar(progress, "writing store", "step") as update:
             futures = [client.submit(_write_steps, partial, series, _steps_of(client, reader, data, r), r.start, r.stop,
                                      pure=False) for r in steps]
-            written = _gather(futures, update, shape[0], lambda result: len(result[1]))
+            written = _gather(client, futures, update, shape[0], lambda result: len(result[1]))
         leaves = parts.leaves
         hashes = np.zeros((leaves, shape[0]), dtype=np.uint64)
         ranges = []
@@ -97,7 +97,7 @@ def build(
         with _tree._progress_bar(progress, "computing statistics", "brick") as update:
             futures = [client.submit(_leaf_statistics, partial, series, list(g), hashes[g.start:g.stop].ravel(),
                                      (lo, hi), pure=False) for g in groups]
-            stats = _gather(futures, update, leaves, lambda result: len(result[1]))
+            stats = _gather(client, futures, update, leaves, lambda result: len(result[1]))
         per_leaf = [values for _, group in sorted(stats, key=lambda s: s[0]) for values in group]
         attributes = _tree._attributes(reader, data)
         attributes["built_by_workers"] = count
@@ -109,13 +109,13 @@ def build(
     return _tree.Tree(core, path=_tree._shown(target), metadata=json.loads(meta), location=target)
 
 
-def _gather(futures, update, total: int, size) -> list:
+def _gather(client, futures, update, total: int, size) -> list:
     """The futures' results as they complete, feeding the progress bar; the first failure
     raises (after the others are cancelled by the caller)."""
     from distributed import as_completed
 
     results, done = [], 0
-    for future in as_completed(futures):
+    for future in as_completed(futures, loop=client.loop):
         result = future.result()
         results.append(result)
         done += size(result)

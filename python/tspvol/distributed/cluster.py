@@ -37,7 +37,7 @@ def client_for(client: Any, timeout: float = CONNECT_TIMEOUT):
             raise ClusterError(f"scheduler: {client!r} is not an address such as tcp://127.0.0.1:8786")
         _probe(address, timeout)
         try:
-            made = distributed.Client(address, timeout=f"{timeout}s", set_as_default=False)
+            made = distributed.Client(address, timeout=f"{timeout}s")
         except Exception as exc:  # noqa: BLE001 - whatever answered, it is not a scheduler we can use
             reason = " ".join(str(exc).split())[:200] or type(exc).__name__
             raise ClusterError(

@@ -233,7 +233,8 @@ def test_missing_voxels_render_like_the_reference(field, mode, shading):
         assert np.isfinite(frame.image).all() and np.isfinite(ref.image).all()
         assert_not_blank(ref)
         assert max_diff(frame, ref) <= TOL
-        assert frame.stats["samples"] == ref.stats["samples"]
+        # Samples interpolated and samples jumped over (transparent space) are the reference's.
+        assert frame.stats["samples"] + frame.stats["samples_skipped"] == ref.stats["samples"]
     # With tolerances on, frames stay finite and mixed nodes are never drawn as their mean.
     for t in range(tree.steps):
         assert np.isfinite(r.render(t, 0.05, 0.1).image).all()

@@ -364,14 +364,19 @@ impl ObjectStore for PyObjects {
             if value.is_none() {
                 return Ok(None);
             }
-            let bytes = value.cast::<PyBytes>().map_err(|_| format!("{}: get({key}) did not return bytes", self.url))?;
+            let bytes =
+                value.cast::<PyBytes>().map_err(|_| format!("{}: get({key}) did not return bytes", self.url))?;
             Ok(Some(bytes.as_bytes().to_vec()))
         })
     }
 
     fn put(&self, key: &str, value: &[u8]) -> Result<(), String> {
         Python::attach(|py| {
-            self.store.bind(py).call_method1("put", (key, PyBytes::new(py, value))).map(drop).map_err(|e| message(py, e))
+            self.store
+                .bind(py)
+                .call_method1("put", (key, PyBytes::new(py, value)))
+                .map(drop)
+                .map_err(|e| message(py, e))
         })
     }
 

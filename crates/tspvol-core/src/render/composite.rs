@@ -38,18 +38,27 @@ impl PartialImage {
 /// Composites `images`, given front to back, into the premultiplied `target` (row-major,
 /// `width` pixels a row), in parallel over rows.
 pub fn composite(target: &mut [[f32; 4]], width: usize, images: &[&PartialImage]) {
-    target.par_chunks_mut(width).enumerate().for_each(|(y, row)| composite_row(row, y, images));
+    composite_into(target, [0, 0], width, images);
+}
+
+/// Composites `images`, given front to back, into the premultiplied `target`, a region of
+/// the frame whose top-left pixel is `origin` (x, y), `width` pixels a row; every image must
+/// lie inside it. In parallel over rows.
+pub fn composite_into(target: &mut [[f32; 4]], origin: [usize; 2], width: usize, images: &[&PartialImage]) {
+    target.par_chunks_mut(width).enumerate().for_each(|(y, row)| composite_row(row, origin, y, images));
 }
 
 /// The serial twin of `composite`.
 pub fn composite_serial(target: &mut [[f32; 4]], width: usize, images: &[&PartialImage]) {
-    target.chunks_mut(width).enumerate().for_each(|(y, row)| composite_row(row, y, images));
+    target.chunks_mut(width).enumerate().for_each(|(y, row)| composite_row(row, [0, 0], y, images));
 }
 
-fn composite_row(row: &mut [[f32; 4]], y: usize, images: &[&PartialImage]) {
+/// Row `y` of a region at `origin` of the frame.
+fn composite_row(row: &mut [[f32; 4]], origin: [usize; 2], y: usize, images: &[&PartialImage]) {
     for image in images {
-        let Some(src) = image.row(y) else { continue };
-        for (d, s) in row[image.x0..image.x0 + image.width].iter_mut().zip(src) {
+        let Some(src) = image.row(origin[1] + y) else { continue };
+        let x0 = image.x0 - origin[0];
+        for (d, s) in row[x0..x0 + image.width].iter_mut().zip(src) {
             over(d, s);
         }
     }
@@ -82,14 +91,33 @@ pub const NO_SAMPLE: f32 = f32::NEG_INFINITY;
 /// Combines MIP partial images into `target` (channel 0: largest value), in parallel over
 /// rows; any order gives the same result.
 pub fn maximum(target: &mut [[f32; 4]], width: usize, images: &[&PartialImage]) {
+    maximum_into(target, [0, 0], width, images);
+}
+
+/// `maximum` into a region of the frame whose top-left pixel is `origin` (as `composite_into`).
+pub fn maximum_into(target: &mut [[f32; 4]], origin: [usize; 2], width: usize, images: &[&PartialImage]) {
     target.par_chunks_mut(width).enumerate().for_each(|(y, row)| {
         for image in images {
-            let Some(src) = image.row(y) else { continue };
-            for (d, s) in row[image.x0..image.x0 + image.width].iter_mut().zip(src) {
+            let Some(src) = image.row(origin[1] + y) else { continue };
+            let x0 = image.x0 - origin[0];
+            for (d, s) in row[x0..x0 + image.width].iter_mut().zip(src) {
                 d[0] = d[0].max(s[0]);
             }
         }
     });
+}
+
+/// The smallest region of the frame that holds every image with pixels: `[x0, y0, x1, y1]`
+/// (end exclusive; all zero when none has any).
+pub fn joint_footprint(images: &[&PartialImage]) -> [usize; 4] {
+    images
+        .iter()
+        .filter(|i| i.width > 0 && i.height > 0)
+        .fold(None, |acc: Option<[usize; 4]>, i| {
+            let [x1, y1] = [i.x0 + i.width, i.y0 + i.height];
+            Some(acc.map_or([i.x0, i.y0, x1, y1], |a| [a[0].min(i.x0), a[1].min(i.y0), a[2].max(x1), a[3].max(y1)]))
+        })
+        .unwrap_or([0; 4])
 }
 
 /// MIP values to straight RGBA, flattened to `height * width * 4` floats: the colour map at

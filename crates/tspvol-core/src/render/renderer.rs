@@ -9,7 +9,10 @@ use std::time::Instant;
 use rayon::prelude::*;
 
 use super::camera::{Camera, View};
-use super::composite::{composite, maximum, mip_image, straight_alpha, PartialImage, NO_SAMPLE};
+use super::composite::{
+    composite, composite_into, joint_footprint, maximum, maximum_into, mip_image, straight_alpha, PartialImage,
+    NO_SAMPLE,
+};
 use super::image_cache::{lock, read_brick, CacheKey, Cached, SharedCache};
 use super::prefetch::{PrefetchJob, Prefetcher};
 use super::raycast::{constant_run, March, OwnedBox, Skip, Taken};
@@ -274,16 +277,8 @@ impl Renderer {
         let traverse_ms = ms_since(start);
 
         let mut stats = FrameStats { traverse_ms, ..Default::default() };
-        let selected = items.len();
         let mip = self.settings.mode == Mode::Mip;
-        let visible: Vec<Item> = items.into_iter().filter(|item| !self.skipped(item, mip)).collect();
-        stats.items_skipped = (selected - visible.len()) as u64;
-        for item in &visible {
-            match item.kind {
-                Kind::Mean => stats.items_mean += 1,
-                Kind::Data => stats.items_data += 1,
-            }
-        }
+        let visible = self.visible(items, &mut stats);
 
         let render_start = Instant::now();
         let keys: Vec<CacheKey> = visible.iter().map(|item| self.image_key(item)).collect();
@@ -307,33 +302,7 @@ impl Renderer {
                 return Ok(Frame { width: p.view.width, height: p.view.height, image, stats });
             }
         }
-        let mut images: Vec<Option<Arc<Cached>>> = {
-            let mut cache = self.lock_cache();
-            keys.iter().map(|k| cache.get(k)).collect()
-        };
-        stats.images_reused = images.iter().filter(|i| i.is_some()).count() as u64;
-        let missing: Vec<usize> = (0..visible.len()).filter(|&i| images[i].is_none()).collect();
-        let counters = Counters::default();
-        let rendered: Vec<Arc<Cached>> = missing
-            .par_iter()
-            .map(|&i| self.render_item(&visible[i], &counters).map(|img| Arc::new(Cached::Image(img))))
-            .collect::<Result<_>>()?;
-        {
-            let mut cache = self.lock_cache();
-            for (&i, image) in missing.iter().zip(rendered) {
-                cache.insert(keys[i], image.clone());
-                images[i] = Some(image);
-            }
-        }
-        let images: Vec<Arc<Cached>> =
-            images.into_iter().map(|i| i.expect("every visible item has an image by now")).collect();
-        stats.images_rendered = missing.len() as u64;
-        stats.samples = counters.samples.load(Ordering::Relaxed);
-        stats.samples_skipped = counters.skipped.load(Ordering::Relaxed);
-        stats.bricks_loaded = counters.bricks_loaded.load(Ordering::Relaxed);
-        stats.bytes_read = counters.bytes_read.load(Ordering::Relaxed);
-        stats.cache_hits = stats.images_reused + counters.brick_hits.load(Ordering::Relaxed);
-        stats.stall_ms = counters.stall_us.load(Ordering::Relaxed) as f64 / 1e3;
+        let images = self.item_images(&visible, &keys, &mut stats)?;
         stats.render_ms = ms_since(render_start);
 
         let composite_start = Instant::now();
@@ -354,6 +323,132 @@ impl Renderer {
         stats.composite_ms = ms_since(composite_start);
         stats.ms = ms_since(start);
         Ok(Frame { width: p.view.width, height: p.view.height, image, stats })
+    }
+
+    /// The items that draw something (DESIGN.md's skip test), counted into `stats`.
+    fn visible(&self, items: Vec<Item>, stats: &mut FrameStats) -> Vec<Item> {
+        let selected = items.len();
+        let mip = self.settings.mode == Mode::Mip;
+        let visible: Vec<Item> = items.into_iter().filter(|item| !self.skipped(item, mip)).collect();
+        stats.items_skipped += (selected - visible.len()) as u64;
+        for item in &visible {
+            match item.kind {
+                Kind::Mean => stats.items_mean += 1,
+                Kind::Data => stats.items_data += 1,
+            }
+        }
+        visible
+    }
+
+    /// The partial image of each of `visible` (cache keys `keys`): from the cache, or
+    /// rendered (in parallel) and cached; what it cost goes into `stats`.
+    fn item_images(&self, visible: &[Item], keys: &[CacheKey], stats: &mut FrameStats) -> Result<Vec<Arc<Cached>>> {
+        let mut images: Vec<Option<Arc<Cached>>> = {
+            let mut cache = self.lock_cache();
+            keys.iter().map(|k| cache.get(k)).collect()
+        };
+        stats.images_reused = images.iter().filter(|i| i.is_some()).count() as u64;
+        let missing: Vec<usize> = (0..visible.len()).filter(|&i| images[i].is_none()).collect();
+        let counters = Counters::default();
+        let rendered: Vec<Arc<Cached>> = missing
+            .par_iter()
+            .map(|&i| self.render_item(&visible[i], &counters).map(|img| Arc::new(Cached::Image(img))))
+            .collect::<Result<_>>()?;
+        {
+            let mut cache = self.lock_cache();
+            for (&i, image) in missing.iter().zip(rendered) {
+                cache.insert(keys[i], image.clone());
+                images[i] = Some(image);
+            }
+        }
+        stats.images_rendered = missing.len() as u64;
+        stats.samples = counters.samples.load(Ordering::Relaxed);
+        stats.samples_skipped = counters.skipped.load(Ordering::Relaxed);
+        stats.bricks_loaded = counters.bricks_loaded.load(Ordering::Relaxed);
+        stats.bytes_read = counters.bytes_read.load(Ordering::Relaxed);
+        stats.cache_hits = stats.images_reused + counters.brick_hits.load(Ordering::Relaxed);
+        stats.stall_ms = counters.stall_us.load(Ordering::Relaxed) as f64 / 1e3;
+        Ok(images.into_iter().map(|i| i.expect("every visible item has an image by now")).collect())
+    }
+
+    /// Renders a run of `items`, consecutive in visibility order as `Tree::select` gives them
+    /// (one subtree's, say), each from the caches or rendered and cached as `render` does, and
+    /// composites them front to back (in MIP mode: by maximum) into one partial image over
+    /// their joint footprint: the unit of work of sort-last rendering. The partial images of
+    /// a frame's consecutive runs, composited in order by `composite_partials`, give `render`'s
+    /// frame (to float rounding, as compositing is regrouped). Its stats count the run's items,
+    /// images, bricks and samples; `composite_ms` the run's own compositing.
+    pub fn render_items(&self, items: &[Item]) -> Result<(PartialImage, FrameStats)> {
+        let tree = &self.tree;
+        for item in items {
+            let node = tree.octree.nodes.get(item.node as usize);
+            let span = (item.span as usize) < tree.time.len();
+            let fits = match (node, span) {
+                (Some(n), true) => {
+                    let s = tree.time.span(item.span as usize);
+                    (s.a, s.b) == (item.a, item.b) && (item.kind == Kind::Mean || n.is_leaf())
+                }
+                _ => false,
+            };
+            if !fits {
+                return Err(Error::parameter(
+                    "items",
+                    format!("({}, [{}, {}], {:?}) is not an item of this tree", item.node, item.a, item.b, item.kind),
+                ));
+            }
+        }
+        self.install(|| {
+            let start = Instant::now();
+            let mut stats = FrameStats::default();
+            let visible = self.visible(items.to_vec(), &mut stats);
+            let keys: Vec<CacheKey> = visible.iter().map(|item| self.image_key(item)).collect();
+            let images = self.item_images(&visible, &keys, &mut stats)?;
+            stats.render_ms = ms_since(start);
+            let composite_start = Instant::now();
+            let partials: Vec<&PartialImage> = images.iter().map(|c| image_of(c)).collect();
+            let [x0, y0, x1, y1] = joint_footprint(&partials);
+            let (width, height) = (x1 - x0, y1 - y0);
+            let mip = self.settings.mode == Mode::Mip;
+            let mut image =
+                PartialImage::filled(x0, y0, width, height, if mip { [NO_SAMPLE, 0.0, 0.0, 0.0] } else { [0.0; 4] });
+            if width > 0 {
+                if mip {
+                    maximum_into(&mut image.pixels, [x0, y0], width, &partials);
+                } else {
+                    composite_into(&mut image.pixels, [x0, y0], width, &partials);
+                }
+            }
+            stats.cache_bytes = self.lock_cache().used() as u64;
+            stats.composite_ms = ms_since(composite_start);
+            stats.ms = ms_since(start);
+            Ok((image, stats))
+        })
+    }
+
+    /// The frame's image (`height * width * 4` floats, straight alpha) from the partial
+    /// images of its runs in visibility order (`render_items`), composited front to back (in
+    /// MIP mode: by maximum, then coloured).
+    pub fn composite_partials(&self, partials: &[PartialImage]) -> Result<Vec<f32>> {
+        let p = &self.prepared;
+        let (w, h) = (p.view.width, p.view.height);
+        if let Some(i) = partials.iter().find(|i| i.x0 + i.width > w || i.y0 + i.height > h) {
+            return Err(Error::parameter(
+                "partial images",
+                format!("an image at ({}, {}) of {} x {} leaves the {w} x {h} frame", i.x0, i.y0, i.width, i.height),
+            ));
+        }
+        let partials: Vec<&PartialImage> = partials.iter().collect();
+        Ok(self.install(|| {
+            if self.settings.mode == Mode::Mip {
+                let mut pixels = vec![[NO_SAMPLE, 0.0, 0.0, 0.0]; w * h];
+                maximum(&mut pixels, w, &partials);
+                mip_image(pixels, &p.classifier)
+            } else {
+                let mut pixels = vec![[0.0f32; 4]; w * h];
+                composite(&mut pixels, w, &partials);
+                straight_alpha(pixels)
+            }
+        }))
     }
 
     fn image_key(&self, item: &Item) -> CacheKey {
@@ -602,6 +697,61 @@ mod tests {
 
     fn max_diff(a: &[f32], b: &[f32]) -> f32 {
         a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max)
+    }
+
+    /// Runs of consecutive items rendered apart (as the workers of a cluster do), composited
+    /// in order, give the frame; the runs' counts add up to the frame's.
+    #[test]
+    fn runs_of_items_composited_in_order_give_the_frame() {
+        let (tree, bricks) = setup([29, 21, 18], 4);
+        for (mode, shading, ts, tt) in
+            [(Mode::Composite, true, 0.0, 0.0), (Mode::Composite, false, 0.02, 0.05), (Mode::Mip, false, 0.0, 0.0)]
+        {
+            let s = RenderSettings { mode, ..settings(&tree, Some(35.0), 40.0, shading) };
+            let whole = Renderer::new(tree.clone(), bricks.clone(), s.clone(), 1 << 28, None).unwrap();
+            let parts = Renderer::new(tree.clone(), bricks.clone(), s.clone(), 1 << 28, Some(1)).unwrap();
+            let view = View::new(&s.camera, &tree.grid, s.width, s.height).unwrap();
+            for t in 0..4 {
+                let frame = whole.render(t as i64, ts, tt).unwrap();
+                let items = tree.select(t, ts, tt, view.order()).unwrap();
+                assert!(items.len() > 4);
+                let mut images = Vec::new();
+                let mut counts = FrameStats::default();
+                for run in items.chunks(3) {
+                    let (image, st) = parts.render_items(run).unwrap();
+                    assert!(image.x0 + image.width <= s.width && image.y0 + image.height <= s.height);
+                    counts.items_mean += st.items_mean;
+                    counts.items_data += st.items_data;
+                    counts.items_skipped += st.items_skipped;
+                    counts.samples += st.samples;
+                    images.push(image);
+                }
+                let image = parts.composite_partials(&images).unwrap();
+                assert!(max_diff(&image, &frame.image) <= 1e-6, "{mode:?} t {t}: {}", max_diff(&image, &frame.image));
+                let f = &frame.stats;
+                assert_eq!(
+                    (counts.items_mean, counts.items_data, counts.items_skipped),
+                    (f.items_mean, f.items_data, f.items_skipped)
+                );
+                if ts == 0.0 && tt == 0.0 && t == 0 {
+                    assert_eq!(counts.samples, f.samples);
+                }
+            }
+        }
+        let (image, stats) =
+            Renderer::new(tree.clone(), bricks.clone(), settings(&tree, None, 0.0, false), 1 << 20, None)
+                .unwrap()
+                .render_items(&[])
+                .unwrap();
+        assert_eq!((image.width, image.height, stats.items_data), (0, 0, 0));
+        let wrong = Item { node: 0, span: 0, a: 0, b: 0, kind: Kind::Data };
+        let r = Renderer::new(tree.clone(), bricks, settings(&tree, None, 0.0, false), 1 << 20, None).unwrap();
+        assert!(r
+            .render_items(&[wrong])
+            .err()
+            .expect("node 0 is no leaf")
+            .to_string()
+            .contains("not an item of this tree"));
     }
 
     #[test]

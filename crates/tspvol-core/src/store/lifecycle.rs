@@ -71,7 +71,8 @@ impl ObjectStaging {
             let location = Location::Objects(store.clone());
             let root = location.read("zarr.json", 64 << 20).ok();
             let ours = root.as_deref().map_or(location.has("bricks/zarr.json"), |bytes| {
-                serde_json::from_slice::<serde_json::Value>(bytes).is_ok_and(|v| v["attributes"].get("tspvol").is_some())
+                serde_json::from_slice::<serde_json::Value>(bytes)
+                    .is_ok_and(|v| v["attributes"].get("tspvol").is_some())
             });
             if !ours {
                 return Err(Error::parameter(

@@ -43,8 +43,8 @@ mod storage;
 mod verify;
 mod writer;
 
-pub use verify::{repair, verify, Report};
 pub use storage::{Location, ObjectStore};
+pub use verify::{repair, verify, Report};
 pub use writer::StoreWriter;
 
 use std::path::Path;
@@ -128,12 +128,7 @@ fn node_row(id: usize, n: &Node) -> [i64; 9] {
 }
 
 /// Writes every table; returns their content hashes by name, for the metadata.
-fn write_tables(
-    path: &Location,
-    fs: &Writable,
-    tree: &Tree,
-    brick_hash: Vec<u64>,
-) -> Result<Map<String, Value>> {
+fn write_tables(path: &Location, fs: &Writable, tree: &Tree, brick_hash: Vec<u64>) -> Result<Map<String, Value>> {
     let spans = tree.time.len() as u64;
     let nodes: Vec<i64> = tree.octree.nodes.iter().enumerate().flat_map(|(id, n)| node_row(id, n)).collect();
     let span_table: Vec<i64> = tree.time.spans().iter().flat_map(|s| [s.a as i64, s.b as i64]).collect();
@@ -574,8 +569,7 @@ fn field<'a>(meta: &'a Value, path: &Location, key: &str) -> Result<&'a Value> {
 fn numbers<const N: usize>(meta: &Value, path: &Location, key: &str) -> Result<[f64; N]> {
     let v = field(meta, path, key)?;
     let list = v.as_array().filter(|a| a.len() == N && a.iter().all(|x| x.as_f64().is_some()));
-    let list =
-        list.ok_or_else(|| Error::Store(format!("{}: metadata {key:?} must be {N} numbers, got {v}", path)))?;
+    let list = list.ok_or_else(|| Error::Store(format!("{}: metadata {key:?} must be {N} numbers, got {v}", path)))?;
     Ok(std::array::from_fn(|i| list[i].as_f64().unwrap_or(f64::NAN)))
 }
 
@@ -603,10 +597,7 @@ fn check_array(path: &Location, name: &str, found: &Value, expected: &ArrayBuild
     for key in ARRAY_FIELDS {
         let (f, e) = (found.get(key).unwrap_or(&Value::Null), expected.get(key).unwrap_or(&Value::Null));
         if f != e {
-            return Err(Error::Store(format!(
-                "{}: {key:?} is {f}; a tspvol store with this metadata has {e}",
-                file
-            )));
+            return Err(Error::Store(format!("{}: {key:?} is {f}; a tspvol store with this metadata has {e}", file)));
         }
     }
     if found.get("storage_transformers").and_then(Value::as_array).is_some_and(|t| !t.is_empty()) {
@@ -621,11 +612,9 @@ fn read_table<T: TableElement>(path: &Location, table: &Table, shape: &[u64], ha
     let key = table.chunk_file(shape.len());
     let file = path.shown(&key);
     let decoded = shape.iter().product::<u64>() as usize * T::SIZE;
-    let encoded = path
-        .read(&key, codec::max_encoded_len(decoded) as u64)
-        .map_err(|e| Error::Store(format!("{file} {e}")))?;
-    let bytes =
-        codec::decode(&encoded, decoded).map_err(|e| Error::Store(format!("{} is corrupted: {e}", file)))?;
+    let encoded =
+        path.read(&key, codec::max_encoded_len(decoded) as u64).map_err(|e| Error::Store(format!("{file} {e}")))?;
+    let bytes = codec::decode(&encoded, decoded).map_err(|e| Error::Store(format!("{} is corrupted: {e}", file)))?;
     if let Some(recorded) = hash {
         let found = codec::content_hash(&bytes, 0);
         if found != recorded {
@@ -647,8 +636,7 @@ fn recorded_hashes(meta: &Value, path: &Location) -> Result<Option<(u64, Vec<u64
         if path.has(BRICK_HASH.name) {
             return Err(Error::Store(format!(
                 "{}: zarr.json records no \"hashes\", but the store has a {} table: the metadata was edited",
-                path,
-                BRICK_HASH.name
+                path, BRICK_HASH.name
             )));
         }
         return Ok(None);
@@ -699,9 +687,10 @@ pub fn open_at(path: &Location) -> Result<(Tree, StoreSource, Value)> {
     if root.get("zarr_format") != Some(&json!(3)) || root.get("node_type") != Some(&json!("group")) {
         return Err(Error::Store(format!("{}: zarr.json is not the metadata of a Zarr v3 group", path)));
     }
-    let meta = root.get("attributes").and_then(|a| a.get("tspvol")).cloned().ok_or_else(|| {
-        Error::Store(format!("{}: zarr.json has no \"tspvol\" attributes: not a tspvol store", path))
-    })?;
+    let meta =
+        root.get("attributes").and_then(|a| a.get("tspvol")).cloned().ok_or_else(|| {
+            Error::Store(format!("{}: zarr.json has no \"tspvol\" attributes: not a tspvol store", path))
+        })?;
     if meta.get("format").and_then(Value::as_str) != Some(FORMAT) {
         return Err(Error::Store(format!("{}: metadata \"format\" is not {FORMAT:?}", path)));
     }
@@ -709,8 +698,7 @@ pub fn open_at(path: &Location) -> Result<(Tree, StoreSource, Value)> {
     if !READABLE_VERSIONS.contains(&version) {
         return Err(Error::Store(format!(
             "{}: store format version {version}; this tspvol reads version {}",
-            path,
-            FORMAT_VERSION
+            path, FORMAT_VERSION
         )));
     }
     if meta.get("complete").and_then(Value::as_bool) != Some(true) {
@@ -810,10 +798,7 @@ pub fn open_at(path: &Location) -> Result<(Tree, StoreSource, Value)> {
     {
         return Err(Error::Store(format!(
             "{}: metadata \"value_range\" {:?} disagrees with the statistics of the whole series ({}, {})",
-            path,
-            range,
-            root[3],
-            root[4]
+            path, range, root[3], root[4]
         )));
     }
     let stats: Vec<SpanStats> = stats
@@ -882,10 +867,10 @@ pub fn open_at(path: &Location) -> Result<(Tree, StoreSource, Value)> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use std::path::PathBuf;
     use crate::brick::StepBricks;
     use crate::tsp::build::{build, BuildOptions};
     use crate::volume::{MemorySeries, StepSource};
+    use std::path::PathBuf;
 
     fn series() -> Arc<MemorySeries> {
         let dims = [21, 10, 9];

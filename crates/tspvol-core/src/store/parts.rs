@@ -76,9 +76,8 @@ impl PartsBuild {
                 octree.leaves.len()
             )));
         }
-        let value_range = value_ranges
-            .iter()
-            .fold([f32::INFINITY, f32::NEG_INFINITY], |[lo, hi], r| [lo.min(r[0]), hi.max(r[1])]);
+        let value_range =
+            value_ranges.iter().fold([f32::INFINITY, f32::NEG_INFINITY], |[lo, hi], r| [lo.min(r[0]), hi.max(r[1])]);
         let tree = merge_statistics(grid, steps, octree, leaves, value_range, options)?;
         let partial = stage.partial();
         let hashes = write_tables(&partial, &fs, &tree, brick_hash)?;
@@ -250,7 +249,10 @@ mod tests {
         let options = BuildOptions { brick: 8, metric: Metric::Cov };
         let want = local(&dir.join("local.tsp"), 5, options);
         let got = build_in_parts(&Location::Dir(dir.join("parts.tsp")), 5, options);
-        assert_eq!((&got.stats, &got.padded_range, got.value_range), (&want.stats, &want.padded_range, want.value_range));
+        assert_eq!(
+            (&got.stats, &got.padded_range, got.value_range),
+            (&want.stats, &want.padded_range, want.value_range)
+        );
         let (mut a, mut b) = (Default::default(), Default::default());
         files(&dir.join("local.tsp"), "", &mut a);
         files(&dir.join("parts.tsp"), "", &mut b);

@@ -97,8 +97,7 @@ pub(super) fn begin_bricks(
     options: BuildOptions,
 ) -> Result<(Writable, zarrs::array::Array<dyn zarrs::storage::WritableStorageTraits>)> {
     if let Some(dir) = partial.dir() {
-        std::fs::create_dir_all(dir)
-            .map_err(|e| super::store_err(partial, "cannot create the store directory", e))?;
+        std::fs::create_dir_all(dir).map_err(|e| super::store_err(partial, "cannot create the store directory", e))?;
     }
     let fs = partial.writable()?;
     let array = create_bricks(partial, &fs, leaves, steps, chunk_side(options.brick))?;

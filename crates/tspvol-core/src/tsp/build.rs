@@ -405,7 +405,10 @@ impl LeafStats {
         let (per_span, ranges) = values.split_at(spans * Self::PER_SPAN);
         let rows = per_span.chunks_exact(Self::PER_SPAN);
         Ok(LeafStats {
-            moments: rows.clone().map(|r| Moments { count: r[0], mean: r[1], m2: r[2], min: r[3], max: r[4] }).collect(),
+            moments: rows
+                .clone()
+                .map(|r| Moments { count: r[0], mean: r[1], m2: r[2], min: r[3], max: r[4] })
+                .collect(),
             temporal_sum: rows.clone().map(|r| r[5]).collect(),
             temporal_voxels: rows.map(|r| r[6]).collect(),
             padded_range: ranges.chunks_exact(2).map(|r| [r[0] as f32, r[1] as f32]).collect(),

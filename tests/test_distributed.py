@@ -300,3 +300,24 @@ def test_the_command_line_builds_and_animates_on_the_cluster(client, tmp_path):
     csv = [(tmp_path / n).read_text().splitlines() for n in ("c.stats.csv", "l.stats.csv")]
     items = [[row.split(",")[8:11] for row in rows[1:]] for rows in csv]
     assert items[0] == items[1]
+
+
+@sort_last
+def test_the_viewer_renders_through_the_cluster(client, store):
+    import httpx
+    import imageio.v3 as iio
+
+    from tspvol.server import create_app, running
+    from tspvol.server.view import VIEW_KEYS, Limits, parse_view
+
+    query = "w=48&h=40&t=5&tt=0.01&az=50&op=0.2:0,1.6:0.2&range=0,1.6"
+    with running(create_app(store, client=client, max_sessions=2)) as url:
+        with httpx.Client(base_url=url, timeout=60) as c:
+            r = c.get(f"/api/frame?sid=cluster&{query}&fmt=png&ahead=0")
+    assert r.status_code == 200, r.text
+    params = dict(p.split("=", 1) for p in query.split("&"))
+    v = parse_view({k: x for k, x in params.items() if k in VIEW_KEYS}, Limits(steps=store.steps))
+    local = tspvol.Renderer(store, v.width, v.height, v.camera(store), v.transfer_function(), step=v.step,
+                            shading=v.shading, mode=v.mode)
+    want = local.render(v.t, v.spatial_tol, v.temporal_tol).to_uint8(v.background)
+    assert np.array_equal(iio.imread(r.content), want)

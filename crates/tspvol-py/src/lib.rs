@@ -11,7 +11,8 @@ use pyo3::types::{PyBytes, PyDict};
 
 use tspvol_core::brick::{BrickSource, Layout};
 use tspvol_core::render::{
-    Camera, Frame, Mode, Projection, RenderSettings, Renderer, Scale, Shading, TransferFunction,
+    Camera, Frame, FrameStats, Mode, PartialImage, Projection, RenderSettings, Renderer, Scale, Shading,
+    TransferFunction,
 };
 use tspvol_core::store::parts::{PartsBuild, StepWriter};
 use tspvol_core::store::{self, Location, ObjectStore, StoreWriter};
@@ -777,7 +778,11 @@ struct CoreRenderer {
 
 fn frame_to_py<'py>(py: Python<'py>, frame: Frame) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyDict>)> {
     let image = frame.image.into_pyarray(py).reshape([frame.height, frame.width, 4])?;
-    let s = frame.stats;
+    Ok((image.into_any(), stats_to_py(py, &frame.stats)?))
+}
+
+/// A frame's (or a run's) statistics as a dict.
+fn stats_to_py<'py>(py: Python<'py>, s: &FrameStats) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
     for (k, v) in [
         ("ms", s.ms),
@@ -803,7 +808,7 @@ fn frame_to_py<'py>(py: Python<'py>, frame: Frame) -> PyResult<(Bound<'py, PyAny
     ] {
         d.set_item(k, v)?;
     }
-    Ok((image.into_any(), d))
+    Ok(d)
 }
 
 impl Drop for CoreRenderer {
@@ -847,6 +852,83 @@ impl CoreRenderer {
     ) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyDict>)> {
         let frame = py.detach(|| self.renderer.render(t, spatial_tol, temporal_tol)).map_err(to_py)?;
         frame_to_py(py, frame)
+    }
+
+    /// Renders a run of items (arrays `node, a, b, kind` as `CoreTree.select` gives them, in
+    /// visibility order) and composites them into one premultiplied partial image: `(x0, y0,
+    /// pixels (height, width, 4) float32, stats)`.
+    fn render_items<'py>(
+        &self,
+        py: Python<'py>,
+        node: numpy::PyReadonlyArray1<'py, i64>,
+        a: numpy::PyReadonlyArray1<'py, i64>,
+        b: numpy::PyReadonlyArray1<'py, i64>,
+        kind: numpy::PyReadonlyArray1<'py, i64>,
+    ) -> PyResult<(usize, usize, Bound<'py, PyAny>, Bound<'py, PyDict>)> {
+        let tree = self.renderer.tree();
+        let (node, a, b, kind) = (node.as_array(), a.as_array(), b.as_array(), kind.as_array());
+        let bad = |i: usize| {
+            to_py(tspvol_core::Error::parameter(
+                "items",
+                format!("item {i} ({}, [{}, {}], kind {}) is not an item of this tree", node[i], a[i], b[i], kind[i]),
+            ))
+        };
+        if [a.len(), b.len(), kind.len()].iter().any(|&n| n != node.len()) {
+            return Err(to_py(tspvol_core::Error::Shape("items: node, a, b and kind differ in length".into())));
+        }
+        let items = (0..node.len())
+            .map(|i| {
+                let (n, a, b) = (u32::try_from(node[i]), u32::try_from(a[i]), u32::try_from(b[i]));
+                let (Ok(n), Ok(a), Ok(b)) = (n, a, b) else { return Err(bad(i)) };
+                let kind = match kind[i] {
+                    0 => tspvol_core::tsp::Kind::Mean,
+                    1 => tspvol_core::tsp::Kind::Data,
+                    _ => return Err(bad(i)),
+                };
+                // The span [a, b]: down the time tree along a (a span holds its own first step).
+                let time = &tree.time;
+                let mut s = 0;
+                while (time.span(s).a, time.span(s).b) != (a, b) {
+                    match time.children(s) {
+                        Some(_) if (a as usize) < tree.steps && b >= a => s = time.child_containing(s, a as usize),
+                        _ => return Err(bad(i)),
+                    }
+                }
+                Ok(tspvol_core::tsp::Item { node: n, span: s as u32, a, b, kind })
+            })
+            .collect::<PyResult<Vec<_>>>()?;
+        let (image, stats) = py.detach(|| self.renderer.render_items(&items)).map_err(to_py)?;
+        let (x0, y0, w, h) = (image.x0, image.y0, image.width, image.height);
+        let pixels = image.pixels.into_flattened().into_pyarray(py).reshape([h, w, 4])?;
+        Ok((x0, y0, pixels.into_any(), stats_to_py(py, &stats)?))
+    }
+
+    /// The frame's straight-alpha image (height, width, 4) from the runs' partial images in
+    /// visibility order, each `(x0, y0, pixels)` as `render_items` gives it.
+    fn composite<'py>(
+        &self,
+        py: Python<'py>,
+        partials: Vec<(usize, usize, PyReadonlyArrayDyn<'py, f32>)>,
+    ) -> PyResult<Bound<'py, PyAny>> {
+        let images = partials
+            .iter()
+            .map(|(x0, y0, pixels)| {
+                let shape = pixels.shape();
+                let data = pixels.as_slice().map_err(|e| {
+                    to_py(tspvol_core::Error::parameter("partial images", format!("not C-contiguous float32: {e}")))
+                })?;
+                if shape.len() != 3 || shape[2] != 4 {
+                    return Err(to_py(tspvol_core::Error::Shape(format!(
+                        "partial images: an image of shape {shape:?} is not (height, width, 4)"
+                    ))));
+                }
+                let pixels = data.chunks_exact(4).map(|p| [p[0], p[1], p[2], p[3]]).collect();
+                Ok(PartialImage { x0: *x0, y0: *y0, width: shape[1], height: shape[0], pixels })
+            })
+            .collect::<PyResult<Vec<_>>>()?;
+        let image = py.detach(|| self.renderer.composite_partials(&images)).map_err(to_py)?;
+        let s = self.renderer.settings();
+        Ok(image.into_pyarray(py).reshape([s.height, s.width, 4])?.into_any())
     }
 
     fn render_reference<'py>(&self, py: Python<'py>, t: i64) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyDict>)> {

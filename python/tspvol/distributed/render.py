@@ -145,14 +145,14 @@ class SubtreeRenderer:
         self.core.set_settings(settings)
         self.settings_changes += 1
 
-    def render(self, t: int, groups: list[tuple[int, dict[str, np.ndarray]]]):
+    def render(self, groups: list[tuple[int, dict[str, np.ndarray]]]):
         """Each group's items rendered (or found in the cache) and composited front to back
         into one partial image: ``[(group, x0, y0, pixels)]``, the summed statistics, the
         milliseconds spent and the bytes of the images."""
         started = time.perf_counter()
         out, stats = [], {}
         for g, items in groups:
-            x0, y0, pixels, s = self.core.render_items(int(t), items["node"], items["a"], items["b"], items["kind"])
+            x0, y0, pixels, s = self.core.render_items(items["node"], items["a"], items["b"], items["kind"])
             out.append((g, x0, y0, pixels))
             for k, v in s.items():
                 stats[k] = stats.get(k, 0) + v
@@ -236,7 +236,7 @@ class ClusterRenderer:
         per_owner: dict[int, list] = {}
         for g, (owner, s) in enumerate(cut):
             per_owner.setdefault(owner, []).append((g, {k: np.ascontiguousarray(v[s]) for k, v in items.items()}))
-        calls = {o: self.actors[o].render(int(t), groups) for o, groups in per_owner.items()}
+        calls = {o: self.actors[o].render(groups) for o, groups in per_owner.items()}
         render_start = time.perf_counter()
         partials: list = [None] * len(cut)
         stats: dict[str, Any] = {}

@@ -225,11 +225,6 @@ def test_the_api_refuses_what_a_cluster_cannot_do(client, store):
         tspvol.build(series(steps=3), None, client=client)
 
 
-sort_last = pytest.mark.skipif(not hasattr(tspvol._core.CoreRenderer, "render_items"),
-                               reason="the core has no renderer entry point for a list of items yet")
-
-
-@sort_last
 @pytest.mark.parametrize("mode", ["composite", "mip"])
 def test_sort_last_frames_equal_local_frames_at_tolerance_0(client, store, mode):
     settings = settings_for(store, mode=mode, shading=(mode == "composite"))
@@ -244,7 +239,6 @@ def test_sort_last_frames_equal_local_frames_at_tolerance_0(client, store, mode)
         assert g.stats["bytes_sent"] == sum(v["bytes_sent"] for v in g.stats["workers"].values()) > 0
 
 
-@sort_last
 def test_sort_last_over_an_animation_selects_and_reuses_as_the_local_renderer(client, store):
     settings = settings_for(store)
     local = tspvol.Renderer(store, settings)
@@ -267,7 +261,6 @@ def test_sort_last_over_an_animation_selects_and_reuses_as_the_local_renderer(cl
     assert [a - b for a, b in zip(r._cluster.settings_received(), before)] == [1, 1]
 
 
-@sort_last
 def test_sort_last_pages_under_a_small_budget_per_worker(client, store):
     settings = settings_for(store)
     budget = 6 * 11**3 * 4
@@ -297,12 +290,16 @@ def test_the_command_line_builds_and_animates_on_the_cluster(client, tmp_path):
     import imageio.v3 as iio
 
     assert np.array_equal(iio.imread(tmp_path / "c.gif"), iio.imread(tmp_path / "l.gif"))
+    for name, extra in [("c.png", ["--scheduler", address]), ("l.png", [])]:  # one frame, sort-last
+        done = _cli("render", str(tmp_path / "c.tsp"), "-o", str(tmp_path / name), "-t", "3", "--width", "40",
+                    "--height", "30", *extra)
+        assert done.returncode == 0, done.stderr
+    assert np.array_equal(iio.imread(tmp_path / "c.png"), iio.imread(tmp_path / "l.png"))
     csv = [(tmp_path / n).read_text().splitlines() for n in ("c.stats.csv", "l.stats.csv")]
     items = [[row.split(",")[8:11] for row in rows[1:]] for rows in csv]
     assert items[0] == items[1]
 
 
-@sort_last
 def test_the_viewer_renders_through_the_cluster(client, store):
     import httpx
     import imageio.v3 as iio

@@ -122,10 +122,13 @@ def test_a_store_built_into_s3_round_trips_and_renders(s3, client, tmp_path):
     settings = tspvol.RenderSettings(40, 32, tspvol.Camera.orbit(tree, azimuth=20), None)
     exact = [tspvol.Renderer(local, settings).render(t, 0.0, 0.02) for t in range(5)]
     here = tspvol.Renderer(tree, settings)
-    on_workers = list(tspvol.Renderer(tree, settings, client=client).iter_time(range(5), 0.0, 0.02))
+    clustered = tspvol.Renderer(tree, settings, client=client)
+    on_workers = list(clustered.iter_time(range(5), 0.0, 0.02))
     for t in range(5):
         np.testing.assert_allclose(here.render(t, 0.0, 0.02).image, exact[t].image, atol=1e-6, rtol=0)
         np.testing.assert_allclose(on_workers[t].image, exact[t].image, atol=1e-6, rtol=0)
+        # Sort-last: each worker reads its subtrees' bricks from S3.
+        np.testing.assert_allclose(clustered.render(t, 0.0, 0.02).image, exact[t].image, atol=1e-6, rtol=0)
 
 
 def test_what_a_store_promises_holds_in_s3(s3, client, tmp_path):

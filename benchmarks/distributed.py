@@ -170,8 +170,11 @@ def measure(n: int, steps: int, side: int, render_steps: int, workdir: str) -> d
         try:
             tree = timed_build(f"{workers} worker{'s' if workers > 1 else ''} ({threads} thread{'s' if threads > 1 else ''} each)",
                                client)
+            from tspvol.distributed.render import forget_renderers
+
             for tt in (0.0, 0.01):
                 r = tspvol.Renderer(tree, settings, memory_budget="2GB", client=client)
+                client.run(forget_renderers)  # every measurement starts with cold caches
                 started = time.perf_counter()
                 got = list(r.iter_time(frames, 0.0, tt))
                 ms = (time.perf_counter() - started) * 1e3 / len(frames)
@@ -187,7 +190,8 @@ def measure(n: int, steps: int, side: int, render_steps: int, workdir: str) -> d
                         "how": "sort-last", "workers": workers, "tt": tt, "ms": ms,
                         "sent_mb": sum(f.stats["bytes_sent"] for f in got) / len(frames) / 1e6,
                         "brick_mb": sum(f.stats["bytes_read"] for f in got) / len(frames) / 1e6})
-                    composite_ns.extend(f.stats["composite_ms"] * 1e6 / (side * side * max(f.stats["runs"], 1))
+                    # Per pixel the client composites: the pixels of the runs' images it got.
+                    composite_ns.extend(f.stats["composite_ms"] * 1e6 / max(f.stats["bytes_sent"] / 16, 1)
                                         for f in got)
                 del r
         finally:

@@ -34,7 +34,7 @@ from .. import _core
 from ..errors import ClusterError, InputTypeError
 from .cluster import client_for, split, workers
 
-__all__ = ["ClusterRenderer", "ownership", "frames", "morton"]
+__all__ = ["ClusterRenderer", "ownership", "frames", "morton", "forget_renderers"]
 
 #: Subtrees per worker the cut aims at (more balance the brick counts better, fewer keep more
 #: of a worker's items in one run).
@@ -291,6 +291,15 @@ def _worker_renderer(location, settings, memory_budget: int, threads: int | None
                              prefetch=False), threading.Lock())
             _RENDERERS[key] = held
     return held
+
+
+def forget_renderers() -> int:
+    """Drops the renderers this worker keeps for animations (and so their caches); returns how
+    many there were. Run on every worker with ``client.run(forget_renderers)``."""
+    with _RENDERERS_LOCK:
+        count = len(_RENDERERS)
+        _RENDERERS.clear()
+    return count
 
 
 def _render_steps(location, settings, memory_budget, threads, steps, spatial_tol, temporal_tol, cameras=None):

@@ -261,6 +261,19 @@ def test_sort_last_over_an_animation_selects_and_reuses_as_the_local_renderer(cl
     assert [a - b for a, b in zip(r._cluster.settings_received(), before)] == [1, 1]
 
 
+def test_sort_last_frames_stay_right_when_a_worker_is_lost(client, store):
+    settings = settings_for(store)
+    want = local_frames(store, settings, range(6), 0.0, 0.02)
+    r = tspvol.Renderer(store, settings, client=client)
+    got = [r.render(t, 0.0, 0.02) for t in range(2)]
+    victim = sorted(client.scheduler_info()["workers"])[0]
+    client.run(os._exit, 1, workers=[victim], on_error="ignore")
+    got.extend(r.render(t, 0.0, 0.02) for t in range(2, 6))
+    for g, w in zip(got, want):
+        np.testing.assert_allclose(g.image, w.image, atol=1e-6, rtol=0)
+    client.wait_for_workers(2, timeout=60)
+
+
 def test_sort_last_pages_under_a_small_budget_per_worker(client, store):
     settings = settings_for(store)
     budget = 6 * 11**3 * 4

@@ -201,8 +201,9 @@ class ClusterRenderer:
             raise ClusterError("the cluster has no workers")
         self.owner, self.subtree, self.cut = ownership(self.nodes, len(self.workers))
         futures = [
+            # A worker lost: the scheduler makes its renderer again on another (cold caches).
             self.client.submit(SubtreeRenderer, self.location, self.settings, self.memory_budget, self.threads,
-                               actor=True, workers=[w], allow_other_workers=False, pure=False)
+                               actor=True, workers=[w], allow_other_workers=True, pure=False)
             for w in self.workers
         ]
         self.actors = [f.result() for f in futures]

@@ -94,10 +94,6 @@ impl Builder {
         &self.layout
     }
 
-    pub fn octree(&self) -> &Octree {
-        &self.octree
-    }
-
     /// The finite range of the steps written so far (low above high while none had a finite
     /// voxel).
     pub fn value_range(&self) -> [f32; 2] {

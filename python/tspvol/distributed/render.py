@@ -220,7 +220,9 @@ class ClusterRenderer:
         with self._lock:
             try:
                 return self._render(t, spatial_tol, temporal_tol, composite)
-            except (OSError, TimeoutError, KeyError) as exc:
+            except (OSError, TimeoutError, KeyError, RuntimeError) as exc:
+                if isinstance(exc, RuntimeError) and "lost" not in str(exc):
+                    raise
                 # A worker was lost: deal its subtrees out again to the workers left, once.
                 lost = exc
             import logging

@@ -38,6 +38,7 @@
 mod codec;
 mod file;
 mod lifecycle;
+mod summary;
 mod verify;
 mod writer;
 
@@ -61,10 +62,11 @@ use codec::LittleEndian;
 
 pub const FORMAT: &str = "tspvol";
 /// The format version this tspvol writes.
-pub const FORMAT_VERSION: u64 = 1;
+pub const FORMAT_VERSION: u64 = 2;
 /// The format versions this tspvol reads. A new version says here what it adds (`open` reads
-/// the tables of the version it finds), so that stores of the older ones keep opening.
-pub const READABLE_VERSIONS: std::ops::RangeInclusive<u64> = 1..=1;
+/// the tables of the version it finds), so that stores of the older ones keep opening:
+/// - 2 adds the value summaries of the colour error (`summary.rs`).
+pub const READABLE_VERSIONS: std::ops::RangeInclusive<u64> = 1..=2;
 
 /// The largest group `zarr.json`: the metadata with a physical time per step (`MAX_STEPS` of
 /// them) and a description of the input.
@@ -146,6 +148,9 @@ fn write_tables(
     put(&STATS, write_table(path, fs, &STATS, vec![n, spans, 5], stats)?);
     put(&PADDED_RANGE, write_table(path, fs, &PADDED_RANGE, vec![leaves, steps, 2], ranges)?);
     put(&BRICK_HASH, write_table(path, fs, &BRICK_HASH, vec![leaves, steps], brick_hash)?);
+    if let Some(s) = &tree.summary {
+        summary::write(path, fs, s, &tree.time, &mut hashes)?;
+    }
     Ok(hashes)
 }
 
@@ -489,6 +494,7 @@ fn write_metadata(
         "brick": tree.brick,
         "metric": tree.metric.name(),
         "value_range": tree.value_range,
+        "summary": tree.summary.as_ref().map(summary::metadata),
         "layout": "bricks[leaf, t, k, j, i] = voxel (x0 - 1 + i, y0 - 1 + j, z0 - 1 + k) of step t, \
                    with leaf = nodes[n, 2] and [x0, x1) ... = nodes[n, 3:9] for leaf nodes; see docs/store.md",
     });
@@ -641,19 +647,28 @@ fn recorded_hashes(meta: &Value, path: &Path) -> Result<Option<(u64, Vec<u64>)>>
         }
         return Ok(None);
     };
-    let bad = |what: String| Error::Store(format!("{}: metadata \"hashes\" {what}", path.display()));
     if hashes.get("algorithm").and_then(Value::as_str) != Some(codec::HASH_NAME) {
-        return Err(bad(format!("must name the algorithm {:?}", codec::HASH_NAME)));
+        return Err(Error::Store(format!(
+            "{}: metadata \"hashes\" must name the algorithm {:?}",
+            path.display(),
+            codec::HASH_NAME
+        )));
     }
-    let hash = |name: &str| {
-        let text = hashes.get(name).and_then(Value::as_str).unwrap_or("");
-        u64::from_str_radix(text, 16)
-            .ok()
-            .filter(|_| text.len() == 16 && text.bytes().all(|b| b.is_ascii_hexdigit()))
-            .ok_or_else(|| bad(format!("has no hash of {name} (16 hexadecimal digits)")))
-    };
-    let tables = TABLES.iter().map(|t| hash(t.name)).collect::<Result<Vec<u64>>>()?;
-    Ok(Some((hash("metadata")?, tables)))
+    let tables = TABLES.iter().map(|t| table_hash(hashes, path, t.name)).collect::<Result<Vec<u64>>>()?;
+    Ok(Some((table_hash(hashes, path, "metadata")?, tables)))
+}
+
+/// The content hash that the metadata's `hashes` record for `name`.
+fn table_hash(hashes: &Value, path: &Path, name: &str) -> Result<u64> {
+    let text = hashes.get(name).and_then(Value::as_str).unwrap_or("");
+    u64::from_str_radix(text, 16).ok().filter(|_| text.len() == 16 && text.bytes().all(|b| b.is_ascii_hexdigit())).ok_or_else(
+        || {
+            Error::Store(format!(
+                "{}: metadata \"hashes\" has no hash of {name} (16 hexadecimal digits)",
+                path.display()
+            ))
+        },
+    )
 }
 
 /// A positive integer no larger than `max` from the metadata (JSON numbers such as 1e300 or
@@ -691,9 +706,10 @@ pub fn open(path: &Path) -> Result<(Tree, StoreSource, Value)> {
     let version = field(&meta, path, "format_version")?.as_u64().unwrap_or(0);
     if !READABLE_VERSIONS.contains(&version) {
         return Err(Error::Store(format!(
-            "{}: store format version {version}; this tspvol reads version {}",
+            "{}: store format version {version}; this tspvol reads versions {} to {}",
             path.display(),
-            FORMAT_VERSION
+            READABLE_VERSIONS.start(),
+            READABLE_VERSIONS.end()
         )));
     }
     if meta.get("complete").and_then(Value::as_bool) != Some(true) {
@@ -820,6 +836,12 @@ pub fn open(path: &Path) -> Result<(Tree, StoreSource, Value)> {
             }
         }
     }
+    let summary = if version >= summary::SINCE_VERSION {
+        let range = [range[0] as f32, range[1] as f32];
+        Some(summary::read(path, &meta, &time, &octree.leaves, &stats, range)?)
+    } else {
+        None
+    };
     // Last, so that the checks above name what an edit broke when they can: any other edit of
     // the metadata (spacing, origin, times, ...) is found here.
     if let Some((recorded, _)) = &hashes {
@@ -844,6 +866,7 @@ pub fn open(path: &Path) -> Result<(Tree, StoreSource, Value)> {
         stats,
         padded_range: padded_range.clone(),
         value_range: [range[0] as f32, range[1] as f32],
+        summary,
     };
     let layout = tree.octree.layout();
     let source = StoreSource {

@@ -52,7 +52,7 @@ pub fn verify(path: &Path) -> Result<Report> {
             report.problems.push(e.to_string());
             report.summary = format!("{}: the store does not open, so its bricks were not checked", path.display());
         }
-        Ok((tree, source, _)) => {
+        Ok((tree, source, meta)) => {
             let (leaves, steps) = (tree.octree.leaves.len(), tree.steps);
             let bad: Vec<String> = (0..leaves * steps)
                 .into_par_iter()
@@ -67,8 +67,9 @@ pub fn verify(path: &Path) -> Result<Report> {
                 ));
             }
             report.summary = format!(
-                "{}: metadata, 5 tables and {} brick chunks ({leaves} leaves x {steps} steps) checked",
+                "{}: metadata, {} tables and {} brick chunks ({leaves} leaves x {steps} steps) checked",
                 path.display(),
+                super::summary::table_count(meta["format_version"].as_u64().unwrap_or(0)),
                 leaves * steps
             );
         }

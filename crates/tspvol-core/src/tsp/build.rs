@@ -22,6 +22,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use rayon::prelude::*;
 
 use super::octree::TreeSize;
+use super::summary::{bins_for_brick, Lattice, LeafSummary, Summary};
 use super::{Metric, Octree, SpanStats, TimeTree, Tree};
 use crate::brick::{Brick, BrickSink, BrickSource, Layout, MemoryBricks, GHOST_HI, GHOST_LO};
 use crate::error::{Error, Result};
@@ -231,12 +232,14 @@ fn statistics(
 
     let done = AtomicUsize::new(0);
     let total = octree.leaves.len();
+    let (bins, lattice) = (bins_for_brick(options.brick), Lattice::new(value_range));
     let leaves: Vec<LeafStats> = octree
         .leaves
         .par_iter()
         .enumerate()
         .map(|(leaf, _)| {
-            let result = LeafPass::new(source, leaf, options.metric, range, &time).run();
+            let summary = LeafSummary::new(bins, lattice, &time, source.layout().leaves[leaf].own_dims().iter().product());
+            let result = LeafPass::new(source, leaf, options.metric, range, &time, summary).run();
             progress(done.fetch_add(1, Ordering::Relaxed) + 1, total);
             result
         })
@@ -248,7 +251,9 @@ fn statistics(
     let mut temporal_sum = vec![0.0f64; nodes * spans];
     let mut temporal_voxels = vec![0.0f64; nodes * spans];
     let mut padded_range = vec![[0.0f32; 2]; total * steps];
+    let mut summaries = Vec::with_capacity(total);
     for (leaf, stats) in leaves.into_iter().enumerate() {
+        summaries.push(stats.summary);
         let id = octree.leaves[leaf] as usize;
         moments[id * spans..(id + 1) * spans].copy_from_slice(&stats.moments);
         temporal_sum[id * spans..(id + 1) * spans].copy_from_slice(&stats.temporal_sum);
@@ -267,6 +272,7 @@ fn statistics(
         }
     }
 
+    let summary = Summary::assemble(bins, lattice, &time, summaries);
     let stats = (0..nodes * spans)
         .map(|i| {
             let m = &moments[i];
@@ -299,6 +305,7 @@ fn statistics(
         stats,
         padded_range,
         value_range,
+        summary: Some(summary),
     })
 }
 
@@ -309,6 +316,7 @@ struct LeafStats {
     temporal_sum: Vec<f64>,
     temporal_voxels: Vec<f64>,
     padded_range: Vec<[f32; 2]>,
+    summary: LeafSummary,
 }
 
 /// Per-voxel moments over a span: means, M2s and counts of finite steps, one entry per own voxel.
@@ -330,12 +338,20 @@ struct LeafPass<'a> {
 }
 
 impl<'a> LeafPass<'a> {
-    fn new(source: &'a dyn BrickSource, leaf: usize, metric: Metric, range: f64, time: &'a TimeTree) -> Self {
+    fn new(
+        source: &'a dyn BrickSource,
+        leaf: usize,
+        metric: Metric,
+        range: f64,
+        time: &'a TimeTree,
+        summary: LeafSummary,
+    ) -> Self {
         let out = LeafStats {
             moments: vec![Moments::EMPTY; time.len()],
             temporal_sum: vec![0.0; time.len()],
             temporal_voxels: vec![0.0; time.len()],
             padded_range: vec![[0.0; 2]; source.steps()],
+            summary,
         };
         let own = source.layout().leaves[leaf].own_dims();
         LeafPass { source, leaf, own, metric, range, time, out, spare: Vec::new() }
@@ -388,6 +404,8 @@ impl<'a> LeafPass<'a> {
         self.out.temporal_sum[s] = temporal_sum;
         self.out.temporal_voxels[s] = temporal_voxels;
         self.out.moments[s] = self.out.moments[left].merge(&self.out.moments[right]);
+        let m = self.out.moments[s];
+        self.out.summary.span(s, (left, right), span.steps(), &m, &acc.mean, &acc.m2, &acc.count);
         Ok(acc)
     }
 
@@ -422,6 +440,8 @@ impl<'a> LeafPass<'a> {
             );
         self.out.temporal_sum[s] = 0.0;
         self.out.temporal_voxels[s] = finite;
+        let m = self.out.moments[s];
+        self.out.summary.step(s, &moments.mean, &moments.count, &m);
         Ok(moments)
     }
 }

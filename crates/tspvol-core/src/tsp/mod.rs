@@ -5,6 +5,7 @@
 pub mod build;
 pub mod metric;
 pub mod octree;
+pub mod summary;
 pub mod timetree;
 pub mod traverse;
 
@@ -51,6 +52,9 @@ pub struct Tree {
     pub padded_range: Vec<[f32; 2]>,
     /// Minimum and maximum of the whole series.
     pub value_range: [f32; 2],
+    /// The value summaries of every (leaf, span) that colour errors are computed from; None
+    /// for a tree read from a store written before they were (format version 1).
+    pub summary: Option<summary::Summary>,
 }
 
 impl Tree {
@@ -65,6 +69,7 @@ impl Tree {
             + self.stats.len() * std::mem::size_of::<SpanStats>()
             + self.padded_range.len() * std::mem::size_of::<[f32; 2]>()
             + self.time.len() * std::mem::size_of::<Span>()
+            + self.summary.as_ref().map_or(0, |s| s.bytes())
     }
 
     pub fn padded_range(&self, leaf: usize, step: usize) -> [f32; 2] {

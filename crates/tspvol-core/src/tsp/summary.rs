@@ -1,0 +1,369 @@
+//! Value summaries of every (leaf, span), from which a transfer function gives the colour
+//! error of an item without reading a voxel (`colour`): a histogram of the values for the
+//! spatial error and a histogram of the voxels' temporal means, each bin with the voxels' RMS
+//! deviation from their means, for the temporal error. They are computed in the build's one
+//! pass over each leaf's bricks (`build::LeafPass` calls `LeafSummary`) and stored in format
+//! version 2 (`docs/store.md`).
+//!
+//! Bins lie on a dyadic lattice over the series' value range: level l cuts the range into 2^l
+//! equal cells, and a (leaf, span) keeps `bins` consecutive cells of the finest level at which
+//! its own [min, max] spans at most that many. A span's range holds its children's, so its
+//! level is at most theirs and each child cell lies inside one of its cells: a span's
+//! histogram is the exact sum of its children's, and equals a histogram of the raw values on
+//! the same lattice.
+//!
+//! Stored per (leaf, span), in `ceil(fraction * 65535)` (never 0 for a bin that holds a value):
+//! - `place`: the level and first cell of its bins;
+//! - `counts`: `bins` + 1 fractions of its values (voxels x steps): one per bin, then the
+//!   missing ones;
+//! - `deviation` (inner spans only, the T - 1 of them in preorder): per bin of the voxels'
+//!   means over the span (voxels finite at every step of it), the fraction of the leaf's
+//!   voxels in the bin and `ceil(sqrt(rms / (max - min)) * 65535)` of their RMS deviation from
+//!   their means; then the fraction of voxels missing at some steps of the span only.
+
+use super::TimeTree;
+use crate::stats::Moments;
+
+/// The finest level of the value lattice: 2^LEVELS cells over the series' range.
+pub const LEVELS: u32 = 24;
+/// A stored fraction is `ceil(fraction * FULL)`.
+pub const FULL: u64 = u16::MAX as u64;
+
+/// Bins per (leaf, span) for a brick of side `brick`: as many as the brick's side, from 8 to
+/// 32, so that the summaries stay a few percent of the data at small bricks (3.7% at 8) and
+/// resolve steep transfer functions at large ones.
+pub fn bins_for_brick(brick: usize) -> usize {
+    brick.clamp(8, 32)
+}
+
+/// Cells of the finest level over the series' value range.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Lattice {
+    lo: f64,
+    /// 2^LEVELS over the range; 0 when the range is empty (constant or missing data: every
+    /// value is in cell 0).
+    scale: f64,
+}
+
+impl Lattice {
+    pub fn new(range: [f32; 2]) -> Lattice {
+        let (lo, hi) = (range[0] as f64, range[1] as f64);
+        if hi > lo {
+            Lattice { lo, scale: (1u64 << LEVELS) as f64 / (hi - lo) }
+        } else {
+            Lattice { lo: if lo.is_finite() { lo } else { 0.0 }, scale: 0.0 }
+        }
+    }
+
+    /// The finest cell of value `v`: `floor((v - lo) * scale)`, clamped to the lattice.
+    #[inline]
+    pub fn cell(&self, v: f64) -> u32 {
+        let x = ((v - self.lo) * self.scale).floor();
+        let last = (1u64 << LEVELS) - 1;
+        if x >= last as f64 {
+            last as u32
+        } else if x > 0.0 {
+            x as u32
+        } else {
+            0
+        }
+    }
+
+    /// The value where cell `j` of `level` begins (the lattice's low end for an empty range).
+    pub fn edge(&self, level: u32, j: u64) -> f64 {
+        if self.scale == 0.0 {
+            return self.lo;
+        }
+        self.lo + (j << (LEVELS - level)) as f64 / self.scale
+    }
+}
+
+/// Where the bins of a (leaf, span) sit on the lattice.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub struct Place {
+    pub level: u32,
+    pub first: u32,
+}
+
+impl Place {
+    /// The finest level at which the cells of `min` and `max` are at most `bins` apart.
+    pub fn of(lattice: &Lattice, min: f64, max: f64, bins: usize) -> Place {
+        let (i0, i1) = (lattice.cell(min), lattice.cell(max));
+        let mut level = LEVELS;
+        while ((i1 >> (LEVELS - level)) - (i0 >> (LEVELS - level))) as usize >= bins {
+            level -= 1;
+        }
+        Place { level, first: i0 >> (LEVELS - level) }
+    }
+
+    /// Bin of finest cell `cell`, clamped to the `bins` (a mean can round just outside the
+    /// range of its values).
+    #[inline]
+    pub fn bin(&self, cell: u32, bins: usize) -> usize {
+        ((cell >> (LEVELS - self.level)) as i64 - self.first as i64).clamp(0, bins as i64 - 1) as usize
+    }
+
+    pub fn pack(&self) -> u32 {
+        (self.level << LEVELS) | self.first
+    }
+
+    pub fn unpack(packed: u32) -> Place {
+        Place { level: packed >> LEVELS, first: packed & ((1 << LEVELS) - 1) }
+    }
+
+    /// The value interval of bin `k`.
+    pub fn interval(&self, lattice: &Lattice, k: usize) -> [f64; 2] {
+        let j = self.first as u64 + k as u64;
+        [lattice.edge(self.level, j), lattice.edge(self.level, j + 1)]
+    }
+}
+
+/// `ceil(part / whole * FULL)` in integers: a bin holding anything is never stored as 0.
+pub fn fraction(part: u64, whole: u64) -> u16 {
+    if whole == 0 {
+        return 0;
+    }
+    ((part as u128 * FULL as u128).div_ceil(whole as u128)).min(FULL as u128) as u16
+}
+
+/// The stored code of an RMS deviation `rms` in a span whose values have width `width`.
+pub fn deviation_code(rms: f64, width: f64) -> u16 {
+    if !(rms > 0.0 && width > 0.0) {
+        return 0;
+    }
+    ((rms / width).sqrt() * FULL as f64).ceil().min(FULL as f64) as u16
+}
+
+/// The RMS deviation a code stands for (at least the one it was made from).
+pub fn deviation_of(code: u16, width: f64) -> f64 {
+    let r = code as f64 / FULL as f64;
+    r * r * width
+}
+
+/// The summaries of a whole tree, leaf-major (`[leaf * spans + span]`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Summary {
+    pub bins: usize,
+    pub lattice: Lattice,
+    /// `Place::pack` per (leaf, span).
+    pub place: Vec<u32>,
+    /// `bins + 1` fractions per (leaf, span).
+    pub counts: Vec<u16>,
+    /// `(bins + 1) * 2` codes per (leaf, inner span), inner spans numbered in preorder; one row
+    /// of zeros per leaf when the series has one step.
+    pub deviation: Vec<u16>,
+    /// The number of each span among the inner spans (`u32::MAX` for a time leaf).
+    pub inner: Vec<u32>,
+}
+
+/// Inner span number of every span (`u32::MAX` for leaves), and how many rows the deviation
+/// table has per leaf.
+pub fn inner_spans(time: &TimeTree) -> (Vec<u32>, usize) {
+    let mut next = 0;
+    let inner = time
+        .spans()
+        .iter()
+        .map(|s| {
+            if s.is_leaf() {
+                u32::MAX
+            } else {
+                next += 1;
+                next - 1
+            }
+        })
+        .collect();
+    (inner, (next as usize).max(1))
+}
+
+impl Summary {
+    pub fn bytes(&self) -> usize {
+        self.place.len() * 4 + (self.counts.len() + self.deviation.len()) * 2
+    }
+
+    pub fn place(&self, leaf: usize, span: usize, spans: usize) -> Place {
+        Place::unpack(self.place[leaf * spans + span])
+    }
+
+    /// The `bins + 1` fractions of (leaf, span).
+    pub fn counts(&self, leaf: usize, span: usize, spans: usize) -> &[u16] {
+        let w = self.bins + 1;
+        &self.counts[(leaf * spans + span) * w..(leaf * spans + span + 1) * w]
+    }
+
+    /// The `(bins + 1) * 2` deviation codes of (leaf, span), None for a time leaf.
+    pub fn deviation(&self, leaf: usize, span: usize) -> Option<&[u16]> {
+        let i = *self.inner.get(span)?;
+        if i == u32::MAX {
+            return None;
+        }
+        let rows = self.deviation.len() / ((self.bins + 1) * 2) / self.leaves().max(1);
+        let w = (self.bins + 1) * 2;
+        let at = (leaf * rows + i as usize) * w;
+        Some(&self.deviation[at..at + w])
+    }
+
+    pub fn leaves(&self) -> usize {
+        self.place.len() / self.inner.len().max(1)
+    }
+
+    /// Assembles the summaries of every leaf (in leaf order).
+    pub fn assemble(bins: usize, lattice: Lattice, time: &TimeTree, leaves: Vec<LeafSummary>) -> Summary {
+        let (inner, _) = inner_spans(time);
+        let mut s = Summary { bins, lattice, place: Vec::new(), counts: Vec::new(), deviation: Vec::new(), inner };
+        for leaf in leaves {
+            s.place.extend(leaf.place);
+            s.counts.extend(leaf.counts);
+            s.deviation.extend(leaf.deviation);
+        }
+        s
+    }
+}
+
+/// The summaries of one leaf, made during its pass over the time tree: `step` for each time
+/// leaf, `span` for each inner span once its children are done.
+pub struct LeafSummary {
+    bins: usize,
+    lattice: Lattice,
+    voxels: u64,
+    /// Exact counts per span (`bins + 1` each) while the pass runs; merged into parents.
+    exact: Vec<u64>,
+    places: Vec<Place>,
+    inner: Vec<u32>,
+    pub place: Vec<u32>,
+    pub counts: Vec<u16>,
+    pub deviation: Vec<u16>,
+}
+
+impl LeafSummary {
+    pub fn new(bins: usize, lattice: Lattice, time: &TimeTree, voxels: usize) -> LeafSummary {
+        let spans = time.len();
+        let (inner, rows) = inner_spans(time);
+        LeafSummary {
+            bins,
+            lattice,
+            voxels: voxels as u64,
+            exact: vec![0; spans * (bins + 1)],
+            places: vec![Place::default(); spans],
+            inner,
+            place: vec![0; spans],
+            counts: vec![0; spans * (bins + 1)],
+            deviation: vec![0; rows * (bins + 1) * 2],
+        }
+    }
+
+    fn store_counts(&mut self, s: usize, values: u64) {
+        let w = self.bins + 1;
+        for k in 0..w {
+            self.counts[s * w + k] = fraction(self.exact[s * w + k], values);
+        }
+        self.place[s] = self.places[s].pack();
+    }
+
+    /// Time leaf `s`: the own voxels of one step (`values[i]` where `present[i]`), whose finite
+    /// values have the moments `m`.
+    pub fn step(&mut self, s: usize, values: &[f64], present: &[f64], m: &Moments) {
+        let bins = self.bins;
+        let place = if m.count > 0.0 { Place::of(&self.lattice, m.min, m.max, bins) } else { Place::default() };
+        self.places[s] = place;
+        let row = &mut self.exact[s * (bins + 1)..(s + 1) * (bins + 1)];
+        for (&v, &p) in values.iter().zip(present) {
+            if p > 0.0 {
+                row[place.bin(self.lattice.cell(v), bins)] += 1;
+            } else {
+                row[bins] += 1;
+            }
+        }
+        self.store_counts(s, self.voxels);
+    }
+
+    /// Inner span `s` of `steps` steps with children `left` and `right`, whose values have
+    /// the moments `m`; `mean`, `m2` and `count` are its voxels' moments over the span.
+    #[allow(clippy::too_many_arguments)]
+    pub fn span(
+        &mut self,
+        s: usize,
+        (left, right): (usize, usize),
+        steps: usize,
+        m: &Moments,
+        mean: &[f64],
+        m2: &[f64],
+        count: &[f64],
+    ) {
+        let bins = self.bins;
+        let w = bins + 1;
+        let place = if m.count > 0.0 { Place::of(&self.lattice, m.min, m.max, bins) } else { Place::default() };
+        self.places[s] = place;
+        for child in [left, right] {
+            let from = self.places[child];
+            debug_assert!(from.level >= place.level || self.exact[child * w..child * w + bins].iter().all(|&c| c == 0));
+            for k in 0..bins {
+                let c = self.exact[child * w + k];
+                if c > 0 {
+                    let cell = (from.first as u64 + k as u64) >> (from.level - place.level);
+                    self.exact[s * w + (cell - place.first as u64) as usize] += c;
+                }
+            }
+            self.exact[s * w + bins] += self.exact[child * w + bins];
+        }
+        self.store_counts(s, self.voxels * steps as u64);
+
+        // The voxels' means and deviations over the span.
+        let n = steps as f64;
+        let mut voxels = vec![0u64; w];
+        let mut sum_m2 = vec![0.0f64; bins];
+        for i in 0..mean.len() {
+            if count[i] == n {
+                let k = place.bin(self.lattice.cell(mean[i]), bins);
+                voxels[k] += 1;
+                sum_m2[k] += m2[i];
+            } else if count[i] > 0.0 {
+                voxels[bins] += 1; // missing at some steps only
+            }
+        }
+        let width = if m.count > 0.0 { m.max - m.min } else { 0.0 };
+        let at = self.inner[s] as usize * w * 2;
+        for k in 0..w {
+            self.deviation[at + 2 * k] = fraction(voxels[k], self.voxels);
+            if k < bins && voxels[k] > 0 {
+                let rms = (sum_m2[k] / (voxels[k] as f64 * n)).max(0.0).sqrt();
+                self.deviation[at + 2 * k + 1] = deviation_code(rms, width);
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn places_nest_and_hold_their_range() {
+        let lattice = Lattice::new([-2.0, 3.0]);
+        for (lo, hi) in [(-2.0, 3.0), (0.1, 0.1000001), (-1.0, 2.5), (2.9, 3.0), (-2.0, -2.0)] {
+            let p = Place::of(&lattice, lo, hi, 8);
+            let [a, _] = p.interval(&lattice, 0);
+            let [_, b] = p.interval(&lattice, 7);
+            assert!(a <= lo && hi <= b.max(3.0), "{lo} {hi}: {p:?} [{a}, {b}]");
+            assert_eq!(p.bin(lattice.cell(lo), 8), 0);
+            assert!(p.bin(lattice.cell(hi), 8) < 8);
+            assert_eq!(Place::unpack(p.pack()), p);
+            // A range inside another is at the same or a finer level.
+            let inner = Place::of(&lattice, lo + (hi - lo) * 0.3, hi - (hi - lo) * 0.3, 8);
+            assert!(inner.level >= p.level);
+        }
+        assert_eq!(Place::of(&lattice, 0.1, 0.1, 8).level, LEVELS);
+    }
+
+    #[test]
+    fn fractions_round_up_and_deviation_codes_decode_to_at_least_their_value() {
+        assert_eq!(fraction(0, 10), 0);
+        assert_eq!(fraction(1, 1 << 40), 1);
+        assert_eq!(fraction(10, 10), u16::MAX);
+        assert_eq!(fraction(1, 2), 32768);
+        for rms in [1e-9, 0.001, 0.1, 0.37, 0.5] {
+            let code = deviation_code(rms, 1.0);
+            assert!(deviation_of(code, 1.0) >= rms && deviation_of(code, 1.0) <= rms * 1.001 + 1e-8, "{rms}");
+        }
+        assert_eq!(deviation_code(0.0, 1.0), 0);
+    }
+}

@@ -661,14 +661,15 @@ fn recorded_hashes(meta: &Value, path: &Path) -> Result<Option<(u64, Vec<u64>)>>
 /// The content hash that the metadata's `hashes` record for `name`.
 fn table_hash(hashes: &Value, path: &Path, name: &str) -> Result<u64> {
     let text = hashes.get(name).and_then(Value::as_str).unwrap_or("");
-    u64::from_str_radix(text, 16).ok().filter(|_| text.len() == 16 && text.bytes().all(|b| b.is_ascii_hexdigit())).ok_or_else(
-        || {
+    u64::from_str_radix(text, 16)
+        .ok()
+        .filter(|_| text.len() == 16 && text.bytes().all(|b| b.is_ascii_hexdigit()))
+        .ok_or_else(|| {
             Error::Store(format!(
                 "{}: metadata \"hashes\" has no hash of {name} (16 hexadecimal digits)",
                 path.display()
             ))
-        },
-    )
+        })
 }
 
 /// A positive integer no larger than `max` from the metadata (JSON numbers such as 1e300 or
@@ -930,7 +931,9 @@ mod tests {
             assert_eq!(tree.stats, memory.stats);
             assert_eq!(tree.padded_range, memory.padded_range);
             assert_eq!(tree.value_range, memory.value_range);
+            assert_eq!(tree.summary, memory.summary);
         }
+        assert_eq!(meta["format_version"], 2);
         assert_eq!(source.layout(), &memory.octree.layout());
         let from_memory = StepBricks::new(s.clone(), memory.octree.layout()).unwrap();
         for leaf in 0..memory.octree.leaves.len() {
@@ -947,6 +950,19 @@ mod tests {
         assert!(matches!(source.brick(0, 4), Err(Error::StepOutOfRange { step: 4, steps: 4 })));
         assert!(source.brick(memory.octree.leaves.len(), 0).is_err());
         std::fs::remove_dir_all(&path).unwrap();
+    }
+
+    #[test]
+    fn a_version_1_store_opens_without_summaries() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/data/store_v1.tsp");
+        let (tree, source, meta) = open(&path).unwrap();
+        assert_eq!(meta["format_version"], 1);
+        assert!(tree.summary.is_none());
+        assert_eq!((tree.steps, tree.grid.dims), (5, [13, 11, 9]));
+        assert!(source.brick(0, 4).is_ok());
+        let table = crate::tsp::colour::ColourTable::new(Arc::new(|_| [0.0; 4]), tree.value_range, &[]);
+        let err = crate::tsp::colour::ColourErrors::new(Arc::new(tree), table).err().expect("no summaries").to_string();
+        assert!(err.contains("format version 1") && err.contains("rebuild"), "{err}");
     }
 
     #[test]

@@ -81,7 +81,8 @@ pub(super) fn read(
     value_range: [f32; 2],
 ) -> Result<Summary> {
     let bad = |what: String| Error::Store(format!("{}: {what}", path.display()));
-    let field = meta.get("summary").ok_or_else(|| bad("the metadata of a version 2 store has no \"summary\"".into()))?;
+    let field =
+        meta.get("summary").ok_or_else(|| bad("the metadata of a version 2 store has no \"summary\"".into()))?;
     let bins = field.get("bins").and_then(Value::as_u64).filter(|b| (2..=256).contains(b));
     let Some(bins) = bins.map(|b| b as usize) else {
         return Err(bad(format!("metadata \"summary\" {field} must give \"bins\" from 2 to 256")));

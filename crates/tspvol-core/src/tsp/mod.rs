@@ -3,9 +3,11 @@
 //! the traversal that picks the items to render.
 
 pub mod build;
+pub mod colour;
 pub mod metric;
 pub mod octree;
 pub mod summary;
+pub mod target;
 pub mod timetree;
 pub mod traverse;
 

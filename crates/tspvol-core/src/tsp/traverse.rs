@@ -3,7 +3,12 @@
 //! whose spatial error is below the spatial tolerance; the node becomes a MEAN item over that
 //! span, or, failing that, a DATA item over the widest span that passed the temporal check
 //! (leaves) or is refined into its children (inner nodes), in visibility order.
+//!
+//! The errors compared with the tolerances come from a `SpanErrors`: the build's statistics
+//! (`DataErrors`, the tree's metric) or the colour errors under a transfer function
+//! (`colour::ColourErrors`).
 
+use super::colour::{scalar, ColourErrors};
 use super::{Span, Tree};
 use crate::error::{Error, Result};
 
@@ -49,6 +54,39 @@ pub fn check_step(tree: &Tree, t: i64) -> Result<usize> {
     Ok(t as usize)
 }
 
+/// The spatial and temporal error of each (node, span) that the traversal compares with the
+/// tolerances.
+pub trait SpanErrors {
+    fn spatial(&self, node: usize, span: usize) -> f64;
+    fn temporal(&self, node: usize, span: usize) -> f64;
+}
+
+/// The statistics of the build (its metric, `range` or `cov`).
+pub struct DataErrors<'a>(pub &'a Tree);
+
+impl SpanErrors for DataErrors<'_> {
+    #[inline]
+    fn spatial(&self, node: usize, span: usize) -> f64 {
+        self.0.stat(node, span).spatial_error
+    }
+
+    #[inline]
+    fn temporal(&self, node: usize, span: usize) -> f64 {
+        self.0.stat(node, span).temporal_error
+    }
+}
+
+/// Colour errors: the largest channel's RMS in premultiplied RGBA per unit length.
+impl SpanErrors for ColourErrors {
+    fn spatial(&self, node: usize, span: usize) -> f64 {
+        scalar(&ColourErrors::spatial(self, node, span))
+    }
+
+    fn temporal(&self, node: usize, span: usize) -> f64 {
+        scalar(&ColourErrors::temporal(self, node, span))
+    }
+}
+
 enum Check {
     Mean(usize),
     /// Failed; carries the widest span that passed the temporal check.
@@ -56,26 +94,39 @@ enum Check {
 }
 
 impl Tree {
+    /// The traversal with the build's statistics.
     pub fn select(&self, t: usize, spatial_tol: f64, temporal_tol: f64, order: ViewOrder) -> Result<Vec<Item>> {
+        self.select_by(t, spatial_tol, temporal_tol, order, &DataErrors(self))
+    }
+
+    /// The traversal with the errors `errors` gives.
+    pub fn select_by<E: SpanErrors + ?Sized>(
+        &self,
+        t: usize,
+        spatial_tol: f64,
+        temporal_tol: f64,
+        order: ViewOrder,
+        errors: &E,
+    ) -> Result<Vec<Item>> {
         check_step(self, t as i64)?;
         check_tolerance("spatial_tol", spatial_tol)?;
         check_tolerance("temporal_tol", temporal_tol)?;
         let mut items = Vec::new();
-        self.visit(0, t, spatial_tol, temporal_tol, order, &mut items);
+        self.visit(0, t, spatial_tol, temporal_tol, order, errors, &mut items);
         Ok(items)
     }
 
-    fn check(&self, node: usize, t: usize, ts: f64, tt: f64) -> Check {
+    fn check<E: SpanErrors + ?Sized>(&self, node: usize, t: usize, ts: f64, tt: f64, errors: &E) -> Check {
         let mut s = 0;
         let mut widest = None;
         loop {
             // Step 1: temporal check; a time leaf always passes.
-            while !self.time.span(s).is_leaf() && self.stat(node, s).temporal_error >= tt {
+            while !self.time.span(s).is_leaf() && errors.temporal(node, s) >= tt {
                 s = self.time.child_containing(s, t);
             }
             let widest = *widest.get_or_insert(s);
             // Step 2: spatial check.
-            if self.stat(node, s).spatial_error < ts {
+            if errors.spatial(node, s) < ts {
                 return Check::Mean(s);
             }
             if self.time.span(s).is_leaf() {
@@ -90,15 +141,25 @@ impl Tree {
         Item { node: node as u32, span: span as u32, a, b, kind }
     }
 
-    fn visit(&self, node: usize, t: usize, ts: f64, tt: f64, order: ViewOrder, out: &mut Vec<Item>) {
-        match self.check(node, t, ts, tt) {
+    #[allow(clippy::too_many_arguments)]
+    fn visit<E: SpanErrors + ?Sized>(
+        &self,
+        node: usize,
+        t: usize,
+        ts: f64,
+        tt: f64,
+        order: ViewOrder,
+        errors: &E,
+        out: &mut Vec<Item>,
+    ) {
+        match self.check(node, t, ts, tt, errors) {
             Check::Mean(s) => out.push(self.item(node, s, Kind::Mean)),
             Check::Fail(s) if self.octree.nodes[node].is_leaf() => out.push(self.item(node, s, Kind::Data)),
             Check::Fail(_) => {
                 let mut children = [0usize; 8];
                 let n = self.children_in_order(node, order, &mut children);
                 for &c in &children[..n] {
-                    self.visit(c, t, ts, tt, order, out);
+                    self.visit(c, t, ts, tt, order, errors, out);
                 }
             }
         }
@@ -107,7 +168,7 @@ impl Tree {
     /// Children of an inner node, front to back. Sorting by octant bits flipped where the far
     /// side comes first is a valid visibility order for axis-aligned split planes (it is the
     /// order of a BSP that splits by z, then y, then x), for parallel and perspective rays.
-    fn children_in_order(&self, node: usize, order: ViewOrder, out: &mut [usize; 8]) -> usize {
+    pub fn children_in_order(&self, node: usize, order: ViewOrder, out: &mut [usize; 8]) -> usize {
         let n = &self.octree.nodes[node];
         let mut keyed = [(0u8, 0usize); 8];
         for (i, c) in n.children().enumerate() {

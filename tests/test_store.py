@@ -246,7 +246,7 @@ def test_zarr_python_alone_reads_the_field_back(tmp_path, dtype):
     expected = data.astype(np.float32)
     assert field.dtype == np.float32 and field.shape == data.shape
     assert np.array_equal(field, expected)
-    assert meta["format"] == "tspvol" and meta["format_version"] == 1 and meta["complete"] is True
+    assert meta["format"] == "tspvol" and meta["format_version"] == 2 and meta["complete"] is True
     assert meta["shape"] == list(data.shape)
     assert meta["spacing"] == [0.5, 1.0, 2.0] and meta["origin"] == [0.0, 0.0, 0.0]
     assert meta["brick"] == BRICK and meta["metric"] == "range" and meta["dtype"] == dtype
@@ -651,7 +651,7 @@ DAMAGE = {
     "wrong T": (_edit_meta("shape", [7, 11, 13, 37]), E.StoreError, ["/spans", "metadata"]),
     "shape of rank 3": (_edit_meta("shape", [11, 13, 37]), E.StoreError, ['"shape"']),
     "wrong brick": (_edit_meta("brick", 16), E.StoreError, ["/nodes", "metadata"]),
-    "newer format_version": (_edit_meta("format_version", 2), E.StoreError, ["format version 2"]),
+    "newer format_version": (_edit_meta("format_version", 3), E.StoreError, ["format version 3"]),
     "no format_version": (_edit_meta("format_version", None), E.StoreError, ["format_version"]),
     "complete false": (_edit_meta("complete", False), E.StoreError, ["not marked complete"]),
     "complete absent": (_edit_meta("complete", None), E.StoreError, ["not marked complete"]),

@@ -170,17 +170,60 @@ class Tree:
         max`` (span ``[a, b]`` inclusive)."""
         return dict(self._core.stats())
 
-    def select(self, t: int, spatial_tol: float = 0.0, temporal_tol: float = 0.0, camera=None) -> dict[str, np.ndarray]:
+    @property
+    def summary_nbytes(self) -> int:
+        """Bytes of the value summaries that colour errors come from (0 for a store of format
+        version 1, which has none)."""
+        return self._core.summary_nbytes
+
+    def summaries(self) -> dict[str, Any]:
+        """The value summaries of every (leaf, span) (docs/design.md, "Colour error"):
+        ``bins`` and ``levels`` of the value lattice; ``leaf_node`` (the node of each leaf);
+        ``level`` and ``first`` ``(leaves, spans)``, where each (leaf, span)'s bins sit on the
+        lattice; ``counts`` ``(leaves, spans, bins + 1)`` uint16 (``ceil(fraction * 65535)``
+        of its values in each bin, then of its missing ones); ``deviation`` ``(leaves, inner
+        spans, bins + 1, 2)`` uint16 (per bin of the voxels' temporal means: the fraction of
+        the leaf's voxels and ``ceil(sqrt(rms / (max - min)) * 65535)`` of their RMS deviation;
+        then the fraction of voxels missing at some steps only). Spans in preorder, as in
+        :meth:`stats`. A store of format version 1 has none: an error says to rebuild it."""
+        return dict(self._core.summaries())
+
+    def colour_errors(self, transfer_function=None, step: float = 0.5) -> dict[str, np.ndarray]:
+        """The colour errors of every (node, span) under ``transfer_function`` (None: the
+        default one chosen for the data) for samples ``step`` voxel lengths apart, rows as in
+        :meth:`stats`: ``spatial`` (drawing the node as its mean over the span) and
+        ``temporal`` (reusing one step's image over the span), each ``(rows, 4)`` RMS
+        premultiplied RGBA per unit length of the transfer function, and ``spatial_error`` and
+        ``temporal_error``, their largest channel (what the traversal compares with the
+        tolerances for ``error="colour"``)."""
+        tf = _transfer_function(self, transfer_function)
+        out = dict(self._core.colour_stats(tf, real(step, "step")))
+        stats = self.stats()
+        out = {"node": stats["node"], "a": stats["a"], "b": stats["b"], **out}
+        out["spatial_error"] = out["spatial"].max(axis=1)
+        out["temporal_error"] = out["temporal"].max(axis=1)
+        return out
+
+    def select(self, t: int, spatial_tol: float = 0.0, temporal_tol: float = 0.0, camera=None, *,
+               error: str = "data", transfer_function=None, step: float = 0.5) -> dict[str, np.ndarray]:
         """The items the traversal picks at step ``t``: arrays ``node, a, b, kind`` (0 = MEAN,
-        1 = DATA), depth first; children in ascending id, or front to back for ``camera``."""
+        1 = DATA), depth first; children in ascending id, or front to back for ``camera``.
+
+        ``error="data"`` compares the tolerances with the build's statistics (its metric);
+        ``error="colour"`` with the colour errors under ``transfer_function`` (None: the
+        default one) for samples ``step`` voxel lengths apart (see :meth:`colour_errors`)."""
         from .camera import Camera
 
         if camera is not None and not isinstance(camera, Camera):
             raise InputTypeError(f"camera must be a tspvol.Camera, got {type(camera).__name__}")
+        colour = _error_kind(error) == "colour"
+        if transfer_function is not None and not colour:
+            raise ParameterError("transfer_function is used by error='colour' only")
+        tf = _transfer_function(self, transfer_function) if colour else None
         return dict(
             self._core.select(
                 _step(t), _tolerance(spatial_tol, "spatial_tol"), _tolerance(temporal_tol, "temporal_tol"),
-                camera,
+                camera, tf, real(step, "step"),
             )
         )
 
@@ -215,6 +258,10 @@ class Tree:
             "tree_bytes": self.nbytes,
             "data_bytes": self.data_nbytes,
             "tree_percent_of_data": 100.0 * self.nbytes / self.data_nbytes,
+            # The value summaries of the colour error, part of tree_bytes (0 in a version 1 store).
+            "summary_bytes": self.summary_nbytes,
+            "summary_percent_of_data": 100.0 * self.summary_nbytes / self.data_nbytes,
+            "format_version": meta.get("format_version", _core.FORMAT_VERSION),
         }
 
     def __repr__(self) -> str:
@@ -254,6 +301,30 @@ class _BrickBlocks:
 def _opened(path: str):
     """The core tree of the store at ``path``, opened once per process."""
     return _core.CoreTree.open(path)[0]
+
+
+#: The kinds of error a traversal can compare tolerances with (``error=``).
+ERRORS = ("data", "colour")
+
+
+def _error_kind(error: Any) -> str:
+    """``"data"`` or ``"colour"`` (``"color"`` is taken too)."""
+    if error == "color":
+        return "colour"
+    if not isinstance(error, str) or error not in ERRORS:
+        raise ParameterError(f"error must be 'data' (the build's statistics) or 'colour', got {error!r}")
+    return error
+
+
+def _transfer_function(tree: "Tree", tf: Any):
+    """``tf`` (None: the default) chosen for ``tree``."""
+    from .transfer import TransferFunction
+
+    if tf is None:
+        tf = TransferFunction()
+    if not isinstance(tf, TransferFunction):
+        raise InputTypeError(f"transfer_function must be a tspvol.TransferFunction, got {type(tf).__name__}")
+    return tf.resolve(tree)
 
 
 def _step(t: Any) -> int:

@@ -15,6 +15,7 @@ use tspvol_core::render::{
 };
 use tspvol_core::store::{self, StoreWriter};
 use tspvol_core::tsp::build::{BuildOptions, MemoryWriter};
+use tspvol_core::tsp::colour::{ColourErrors, ColourTable};
 use tspvol_core::tsp::{Metric, Tree, ViewOrder};
 use tspvol_core::volume::Grid;
 
@@ -136,6 +137,12 @@ impl CoreTree {
         self.tree.bytes()
     }
 
+    /// Bytes of the value summaries (0 for a version 1 store).
+    #[getter]
+    fn summary_nbytes(&self) -> usize {
+        self.tree.summary.as_ref().map_or(0, |s| s.bytes())
+    }
+
     fn nodes<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let nodes = &self.tree.octree.nodes;
         let d = PyDict::new(py);
@@ -168,8 +175,11 @@ impl CoreTree {
         Ok(d)
     }
 
-    /// Selection at step t; `camera` orders children front to back (None: ascending ids).
-    #[pyo3(signature = (t, spatial_tol, temporal_tol, camera=None))]
+    /// Selection at step t; `camera` orders children front to back (None: ascending ids). With
+    /// a transfer function the tolerances are compared with colour errors (for samples
+    /// `step` voxel lengths apart), else with the build's statistics.
+    #[pyo3(signature = (t, spatial_tol, temporal_tol, camera=None, transfer_function=None, step=0.5))]
+    #[allow(clippy::too_many_arguments)]
     fn select<'py>(
         &self,
         py: Python<'py>,
@@ -177,20 +187,83 @@ impl CoreTree {
         spatial_tol: f64,
         temporal_tol: f64,
         camera: Option<CameraArg>,
+        transfer_function: Option<TransferArg<'py>>,
+        step: f64,
     ) -> PyResult<Bound<'py, PyDict>> {
         let tree = &self.tree;
-        let step = tspvol_core::tsp::traverse::check_step(tree, t).map_err(to_py)?;
+        let t = tspvol_core::tsp::traverse::check_step(tree, t).map_err(to_py)?;
         let order = match camera {
             None => ViewOrder::Ids,
             Some(c) => tspvol_core::render::View::new(&c.camera(), &tree.grid, 1, 1).map_err(to_py)?.order(),
         };
-        let items = tree.select(step, spatial_tol, temporal_tol, order).map_err(to_py)?;
+        let items = match transfer_function {
+            None => tree.select(t, spatial_tol, temporal_tol, order),
+            Some(tf) => colour_errors(tree, &tf, step)
+                .and_then(|errors| py.detach(|| tree.select_by(t, spatial_tol, temporal_tol, order, &errors))),
+        }
+        .map_err(to_py)?;
         let d = PyDict::new(py);
         d.set_item("node", items.iter().map(|i| i.node as i64).collect::<Vec<_>>().into_pyarray(py))?;
         d.set_item("a", items.iter().map(|i| i.a as i64).collect::<Vec<_>>().into_pyarray(py))?;
         d.set_item("b", items.iter().map(|i| i.b as i64).collect::<Vec<_>>().into_pyarray(py))?;
         d.set_item("kind", items.iter().map(|i| i.kind as i64).collect::<Vec<_>>().into_pyarray(py))?;
         Ok(d)
+    }
+
+    /// The colour errors of every (node, span) under a transfer function for samples `step`
+    /// voxel lengths apart: `spatial` and `temporal`, (rows, 4) RMS premultiplied RGBA per unit
+    /// length, rows as in `stats`.
+    fn colour_stats<'py>(
+        &self,
+        py: Python<'py>,
+        transfer_function: TransferArg<'py>,
+        step: f64,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        use rayon::prelude::*;
+        let tree = &self.tree;
+        let errors = colour_errors(tree, &transfer_function, step).map_err(to_py)?;
+        let spans = tree.time.len();
+        let (spatial, temporal): (Vec<[f64; 4]>, Vec<[f64; 4]>) = py.detach(|| {
+            (0..tree.stats.len())
+                .into_par_iter()
+                .map(|i| {
+                    let root = |e: [f64; 4]| e.map(f64::sqrt);
+                    (root(errors.spatial(i / spans, i % spans)), root(errors.temporal(i / spans, i % spans)))
+                })
+                .unzip()
+        });
+        let d = PyDict::new(py);
+        let rows = tree.stats.len();
+        for (name, values) in [("spatial", spatial), ("temporal", temporal)] {
+            let flat: Vec<f64> = values.into_iter().flatten().collect();
+            d.set_item(name, flat.into_pyarray(py).reshape([rows, 4])?)?;
+        }
+        Ok(d)
+    }
+
+    /// The value summaries (`tsp::summary`) as arrays: `bins`, `levels`; `level`, `first`
+    /// (leaves, spans); `counts` (leaves, spans, bins + 1); `deviation` (leaves, inner spans,
+    /// bins + 1, 2); `leaf_node` (the node of each leaf). A version 1 store has none (an error
+    /// that says to rebuild it).
+    fn summaries<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
+        use tspvol_core::tsp::summary::{inner_spans, Place, LEVELS};
+        let tree = &self.tree;
+        tspvol_core::tsp::colour::check_summaries(tree, "summaries").map_err(to_py)?;
+        let Some(s) = &tree.summary else { return Ok(None) };
+        let (leaves, spans, w) = (tree.octree.leaves.len(), tree.time.len(), s.bins + 1);
+        let places: Vec<Place> = s.place.iter().map(|&p| Place::unpack(p)).collect();
+        let d = PyDict::new(py);
+        d.set_item("bins", s.bins)?;
+        d.set_item("levels", LEVELS)?;
+        d.set_item("leaf_node", tree.octree.leaves.iter().map(|&n| n as i64).collect::<Vec<_>>().into_pyarray(py))?;
+        let level: Vec<i64> = places.iter().map(|p| p.level as i64).collect();
+        let first: Vec<i64> = places.iter().map(|p| p.first as i64).collect();
+        d.set_item("level", level.into_pyarray(py).reshape([leaves, spans])?)?;
+        d.set_item("first", first.into_pyarray(py).reshape([leaves, spans])?)?;
+        d.set_item("counts", s.counts.clone().into_pyarray(py).reshape([leaves, spans, w])?)?;
+        let rows = inner_spans(&tree.time).1;
+        d.set_item("deviation", s.deviation.clone().into_pyarray(py).reshape([leaves, rows, w, 2])?)?;
+        Ok(Some(d))
     }
 
     /// The orbit camera of DESIGN.md as (position, look_at, up).
@@ -209,6 +282,22 @@ impl CoreTree {
         };
         Ok((c.position, c.look_at, c.up, height))
     }
+}
+
+/// The colour errors of `tree` under the transfer function `transfer` for samples `step` voxel
+/// lengths apart: each value's premultiplied RGBA per unit length is its sample's
+/// classification over the step in the transfer function's units.
+fn colour_errors(tree: &Arc<Tree>, transfer: &TransferArg<'_>, step: f64) -> tspvol_core::Result<ColourErrors> {
+    tspvol_core::tsp::colour::check_summaries(tree, "error")?;
+    tspvol_core::render::settings::check_step(step)?;
+    let tf = transfer.transfer()?;
+    let l = tree.grid.voxel_length();
+    let per_unit = step * l / tf.unit.unwrap_or(l);
+    let classifier = Arc::new(tf.classifier(tree.value_range, per_unit)?);
+    let breaks: Vec<f32> = tf.opacity.iter().map(|p| p[0] as f32).collect();
+    let scale = (1.0 / per_unit) as f32;
+    let rgba = Arc::new(move |v: f32| classifier.classify(v).map_or([0.0; 4], |q| q.map(|x| x * scale)));
+    ColourErrors::new(tree.clone(), ColourTable::new(rgba, tree.value_range, &breaks))
 }
 
 /// A build in progress: its bricks go to memory or to a store. (One per build: the size of
@@ -614,5 +703,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("DEFAULT_MEMORY_BUDGET", tspvol_core::render::renderer::DEFAULT_MEMORY_BUDGET)?;
     m.add("DEFAULT_TERMINATION", tspvol_core::render::renderer::DEFAULT_TERMINATION)?;
     m.add("MIN_STEP", tspvol_core::render::settings::MIN_STEP)?;
+    m.add("FORMAT_VERSION", tspvol_core::store::FORMAT_VERSION)?;
     Ok(())
 }

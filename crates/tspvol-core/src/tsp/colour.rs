@@ -144,14 +144,7 @@ pub struct ColourErrors {
 impl ColourErrors {
     /// Refuses a tree without summaries (a store of format version 1) naming what to do.
     pub fn new(tree: Arc<Tree>, table: ColourTable) -> Result<ColourErrors> {
-        if tree.summary.is_none() {
-            return Err(Error::parameter(
-                "error",
-                "colour errors need the value summaries of a store of format version 2 or later; this store was \
-                 written by an older tspvol (format version 1): rebuild it (tspvol build) to use colour errors or \
-                 quality targets, or use the data metrics (range, cov) with tolerances",
-            ));
-        }
+        check_summaries(&tree, "error")?;
         let nodes = &tree.octree.nodes;
         let mut leaves_under: Vec<Vec<(u32, f64)>> = vec![Vec::new(); nodes.len()];
         for id in (0..nodes.len()).rev() {
@@ -308,6 +301,20 @@ impl ColourErrors {
             acc
         })
     }
+}
+
+/// Refuses a tree without value summaries (read from a store of format version 1) for
+/// `parameter`, the option that needs them, saying what to do.
+pub fn check_summaries(tree: &Tree, parameter: &'static str) -> Result<()> {
+    if tree.summary.is_none() {
+        return Err(Error::parameter(
+            parameter,
+            "colour errors and quality targets need the value summaries of a store of format version 2 or \
+             later; this store was written by an older tspvol (format version 1): rebuild it (tspvol build) to \
+             use them, or render with the data metrics (range, cov) and tolerances",
+        ));
+    }
+    Ok(())
 }
 
 /// `[a, b]` within `[min, max]`, as f32 (an empty intersection collapses to a point of it).

@@ -34,6 +34,9 @@ use crate::error::{Error, Result};
 
 pub type Rgba = [f32; 4];
 
+/// Leaves under a node, with their voxel counts.
+pub type LeavesUnder = Vec<(u32, f64)>;
+
 /// Entries of a `ColourTable` over the series' range.
 pub const TABLE_ENTRIES: usize = 2048;
 /// Windows per bin of the temporal error.
@@ -136,7 +139,7 @@ pub struct ColourErrors {
     tree: Arc<Tree>,
     table: ColourTable,
     /// Leaves under each node (leaf indices) with their voxel counts.
-    leaves_under: Vec<Vec<(u32, f64)>>,
+    leaves_under: Vec<LeavesUnder>,
     spatial: Vec<OnceLock<Squares>>,
     temporal: Vec<OnceLock<Squares>>,
 }
@@ -177,46 +180,42 @@ impl ColourErrors {
         &self.table
     }
 
+    /// The leaves under `node` and their voxel counts.
+    pub fn leaves_under(&self, node: usize) -> &LeavesUnder {
+        &self.leaves_under[node]
+    }
+
     fn summary(&self) -> &Summary {
         self.tree.summary.as_ref().expect("checked in new")
     }
 
-    /// Per bin of (leaf, span): its fraction and the extremes of the colour over its interval
-    /// (clamped to the span's range); bins that hold nothing are left out.
-    fn bins(&self, leaf: usize, span: usize, mut f: impl FnMut(f64, Rgba, Rgba)) {
+    /// The bins of (leaf, span) as the colour sees them (empty for an empty (leaf, span)).
+    pub fn leaf_bins(&self, leaf: usize, span: usize) -> LeafBins {
         let tree = &self.tree;
         let summary = self.summary();
         let spans = tree.time.len();
         let st = tree.stat(tree.octree.leaves[leaf] as usize, span);
+        let counts = summary.counts(leaf, span, spans);
+        let mut out = LeafBins { bins: Vec::new(), missing: counts[summary.bins] as f64 / FULL as f64 };
         if st.is_empty() {
-            return;
+            return out;
         }
         let place = summary.place(leaf, span, spans);
-        let counts = summary.counts(leaf, span, spans);
         for (k, &code) in counts[..summary.bins].iter().enumerate() {
             if code == 0 {
                 continue;
             }
             let [a, b] = clamp_interval(place.interval(&summary.lattice, k), st.min, st.max);
             let (lo, hi) = self.table.extremes(a, b);
-            f(code as f64 / FULL as f64, lo, hi);
+            out.bins.push((code as f64 / FULL as f64, lo, hi));
         }
+        out
     }
 
     /// Mean over the values of (leaf, span) of the squared difference between their colour and
     /// the constant colour `q`, per channel.
     pub fn leaf_mean_squares(&self, leaf: usize, span: usize, q: Rgba) -> Squares {
-        let mut acc = [0.0; 4];
-        self.bins(leaf, span, |f, lo, hi| {
-            let d: [f64; 4] = std::array::from_fn(|c| (hi[c] - q[c]).max(q[c] - lo[c]).max(0.0) as f64);
-            add_scaled(&mut acc, f, d.map(|x| x * x));
-        });
-        let summary = self.summary();
-        let missing = summary.counts(leaf, span, self.tree.time.len())[summary.bins];
-        if missing > 0 {
-            add_scaled(&mut acc, missing as f64 / FULL as f64, q.map(|x| (x as f64) * (x as f64)));
-        }
-        acc
+        self.leaf_bins(leaf, span).squares_against(q)
     }
 
     /// The spatial colour error of drawing `node` as the constant `value` where the exact image
@@ -315,6 +314,30 @@ pub fn check_summaries(tree: &Tree, parameter: &'static str) -> Result<()> {
         ));
     }
     Ok(())
+}
+
+/// The value bins of one (leaf, span) under a transfer function: each bin's fraction of the
+/// values and the extremes of their colour, and the fraction of missing values.
+pub struct LeafBins {
+    pub bins: Vec<(f64, Rgba, Rgba)>,
+    pub missing: f64,
+}
+
+impl LeafBins {
+    /// Per channel, the mean over the values of the squared difference between their colour
+    /// and the constant colour `q` (a bin counts its largest difference; a missing value, which
+    /// the exact image leaves transparent, counts `q` itself).
+    pub fn squares_against(&self, q: Rgba) -> Squares {
+        let mut acc = [0.0; 4];
+        for &(f, lo, hi) in &self.bins {
+            let d: [f64; 4] = std::array::from_fn(|c| (hi[c] - q[c]).max(q[c] - lo[c]).max(0.0) as f64);
+            add_scaled(&mut acc, f, d.map(|x| x * x));
+        }
+        if self.missing > 0.0 {
+            add_scaled(&mut acc, self.missing, q.map(|x| (x as f64) * (x as f64)));
+        }
+        acc
+    }
 }
 
 /// `[a, b]` within `[min, max]`, as f32 (an empty intersection collapses to a point of it).

@@ -6,6 +6,7 @@ pub mod build;
 pub mod colour;
 pub mod metric;
 pub mod octree;
+pub mod plan;
 pub mod summary;
 pub mod target;
 pub mod timetree;

@@ -136,7 +136,8 @@ impl Tree {
         }
     }
 
-    fn item(&self, node: usize, span: usize, kind: Kind) -> Item {
+    /// The item of `node` over time span `span` drawn as `kind`.
+    pub fn item(&self, node: usize, span: usize, kind: Kind) -> Item {
         let Span { a, b } = self.time.span(span);
         Item { node: node as u32, span: span as u32, a, b, kind }
     }

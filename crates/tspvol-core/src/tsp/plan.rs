@@ -1,0 +1,360 @@
+//! A frame's items for a quality or a time target: every way of drawing every node at step t
+//! (MEAN over each span on t's path, and for a leaf its exact DATA or a cached image of an
+//! earlier step of a span it is in), each with its predicted error in the frame and its cost,
+//! and the cut through the octree that `target::choose` picks from them. The renderer gives
+//! what the view says of each node (`Footprint`), what a cached image or brick spares
+//! (`Cache`) and what work costs on this machine (`Costs`).
+//!
+//! Predicted error: an item's colour error per channel (`colour`, RMS premultiplied RGBA per
+//! unit length) times the mean length of the rays through its box gives the error of each of
+//! its pixels (at most 1); the frame's error is the sum over items of the squared error over
+//! their pixels and the three colour channels, so that its mean over the image's pixels and
+//! channels is the predicted MSE of the frame against the exact one, and its PSNR
+//! 10 log10(1 / MSE). Errors of items that overlap on screen are added as if independent
+//! (in squares); the opacity in front of an item is not known before rendering and is taken
+//! as none, which overestimates the error of what lies behind.
+
+use rayon::prelude::*;
+
+use super::colour::{ColourErrors, LeafBins, Squares};
+use super::target::{choose, Choice, Problem, Target};
+use super::traverse::ViewOrder;
+use super::{Item, Kind, Tree};
+
+/// How much an error in an item's opacity counts in each colour channel beside the channel's
+/// own error: a change of opacity changes how much of what lies behind shows, in proportion to
+/// its colour, which is not known before rendering; half of full intensity.
+pub const ALPHA_WEIGHT: f64 = 0.5;
+
+/// What the view says of one node.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Footprint {
+    /// Pixels its box covers on screen (its projection, clipped to the image).
+    pub area: f64,
+    /// The mean length of the rays through its box, in the transfer function's units.
+    pub depth: f64,
+    /// Pixels of its partial image (its bounding rectangle on screen).
+    pub rect: f64,
+    /// Samples its rays take through the box.
+    pub samples: f64,
+}
+
+/// Milliseconds of one thread per unit of work.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Costs {
+    /// Per sample of a DATA item.
+    pub sample: f64,
+    /// Per brick read (not in the cache).
+    pub brick: f64,
+    /// Per pixel of a MEAN item's partial image.
+    pub mean_pixel: f64,
+    /// Per pixel of any partial image composited into the frame.
+    pub composite_pixel: f64,
+}
+
+/// What the renderer holds already, and its skip test.
+pub trait Cache: Sync {
+    /// Whether the partial image of `item` is cached (its key: (node, DATA, a) or (node, MEAN,
+    /// a, b)).
+    fn has_image(&self, item: &Item) -> bool;
+    fn has_brick(&self, leaf: usize, step: usize) -> bool;
+    /// Whether the renderer skips `item` (draws nothing for it).
+    fn skipped(&self, item: &Item) -> bool;
+}
+
+/// The squared error an item with colour errors `e2` (per channel, squares) adds to the frame,
+/// summed over its pixels and the three colour channels.
+pub fn squared_error(e2: &Squares, fp: &Footprint) -> f64 {
+    let alpha = ALPHA_WEIGHT * e2[3].sqrt();
+    (0..3).map(|c| (fp.depth * (e2[c].sqrt() + alpha)).min(1.0).powi(2)).sum::<f64>() * fp.area
+}
+
+/// The PSNR in dB of a frame of `pixels` pixels whose squared error (summed over pixels and
+/// colour channels, as `squared_error` gives it) is `error`; +inf for no error.
+pub fn psnr(error: f64, pixels: usize) -> f64 {
+    if error <= 0.0 {
+        f64::INFINITY
+    } else {
+        10.0 * (3.0 * pixels as f64 / error).log10()
+    }
+}
+
+/// The squared error a PSNR of `db` allows a frame of `pixels` pixels.
+pub fn error_budget(db: f64, pixels: usize) -> f64 {
+    3.0 * pixels as f64 * 10f64.powf(-db / 10.0)
+}
+
+/// The colour errors of one step: its path through the time tree and every leaf's value bins
+/// at the step, for the errors of items drawn at it.
+pub struct StepErrors<'a> {
+    pub errors: &'a ColourErrors,
+    pub t: usize,
+    /// Spans containing t, from the root span to `[t, t]`.
+    pub path: Vec<usize>,
+    bins: Vec<LeafBins>,
+}
+
+impl<'a> StepErrors<'a> {
+    pub fn new(errors: &'a ColourErrors, t: usize) -> StepErrors<'a> {
+        let tree = errors.tree();
+        let mut path = vec![0];
+        while !tree.time.span(*path.last().expect("the root span")).is_leaf() {
+            path.push(tree.time.child_containing(*path.last().expect("a span"), t));
+        }
+        let leaf_span = *path.last().expect("a leaf span");
+        let bins = (0..tree.octree.leaves.len()).into_par_iter().map(|l| errors.leaf_bins(l, leaf_span)).collect();
+        StepErrors { errors, t, path, bins }
+    }
+
+    fn tree(&self) -> &Tree {
+        self.errors.tree()
+    }
+
+    /// Drawing `node` as the constant `value` where the exact image has step t's voxels.
+    pub fn mean_squares(&self, node: usize, value: f64) -> Squares {
+        let q = self.errors.table().at(value as f32);
+        let under = self.errors.leaves_under(node);
+        let total: f64 = under.iter().map(|&(_, w)| w).sum();
+        let mut acc = [0.0; 4];
+        for &(leaf, w) in under {
+            let e = self.bins[leaf as usize].squares_against(q);
+            for c in 0..4 {
+                acc[c] += w / total * e[c];
+            }
+        }
+        acc
+    }
+
+    /// The deepest span of the path that starts at step `a`: the shortest over which an image
+    /// of step a is reused at t.
+    fn reuse_span(&self, a: u32) -> usize {
+        let tree = self.tree();
+        *self.path.iter().rev().find(|&&s| tree.time.span(s).a == a).expect("every item's span is on the path")
+    }
+
+    /// The colour errors of `item` drawn at step t: MEAN against step t's voxels, DATA of an
+    /// earlier step reused (none for DATA of step t).
+    pub fn item_squares(&self, item: &Item) -> Squares {
+        let tree = self.tree();
+        let node = item.node as usize;
+        match item.kind {
+            Kind::Mean => {
+                let st = tree.stat(node, item.span as usize);
+                if st.is_empty() {
+                    [0.0; 4]
+                } else {
+                    self.mean_squares(node, st.mean)
+                }
+            }
+            Kind::Data if item.a as usize == self.t => [0.0; 4],
+            Kind::Data => {
+                let leaf = tree.octree.nodes[node].leaf as usize;
+                self.errors.leaf_temporal(leaf, self.reuse_span(item.a))
+            }
+        }
+    }
+}
+
+/// The chosen items of a frame, in visibility order, with their predicted squared error and
+/// cost in all, and whether they meet the target.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Plan {
+    pub items: Vec<Item>,
+    pub error: f64,
+    pub cost: f64,
+    pub met: bool,
+}
+
+/// Every way of drawing `node` at the step, with its choice: Pareto-optimal ones only (no other
+/// is both cheaper and better).
+fn node_choices(
+    step: &StepErrors,
+    node: usize,
+    fp: &Footprint,
+    costs: &Costs,
+    cache: &dyn Cache,
+) -> Vec<(Choice, Item)> {
+    let tree = step.tree();
+    let composite = costs.composite_pixel * fp.rect;
+    let mut all: Vec<(Choice, Item)> = Vec::new();
+    for &s in &step.path {
+        let item = tree.item(node, s, Kind::Mean);
+        let st = tree.stat(node, s);
+        if st.is_empty() {
+            all.push((Choice { error: 0.0, cost: 0.0 }, item));
+            break;
+        }
+        let error = squared_error(&step.mean_squares(node, st.mean), fp);
+        let cost = if cache.skipped(&item) {
+            0.0
+        } else if cache.has_image(&item) {
+            composite
+        } else {
+            (costs.mean_pixel + costs.composite_pixel) * fp.rect
+        };
+        all.push((Choice { error, cost }, item));
+    }
+    let n = &tree.octree.nodes[node];
+    if n.is_leaf() {
+        let leaf = n.leaf as usize;
+        let exact = tree.item(node, *step.path.last().expect("a leaf span"), Kind::Data);
+        let cost = if cache.skipped(&exact) {
+            0.0
+        } else if cache.has_image(&exact) {
+            composite
+        } else {
+            let brick = if cache.has_brick(leaf, step.t) { 0.0 } else { costs.brick };
+            costs.sample * fp.samples + composite + brick
+        };
+        all.push((Choice { error: 0.0, cost }, exact));
+        // Images of earlier steps, reused: only cached ones (one rendered now would cost what
+        // the exact image costs).
+        let mut starts: Vec<u32> =
+            step.path.iter().map(|&s| tree.time.span(s).a).filter(|&a| (a as usize) < step.t).collect();
+        starts.dedup();
+        for a in starts {
+            let item = tree.item(node, step.reuse_span(a), Kind::Data);
+            let skipped = cache.skipped(&item);
+            if skipped || cache.has_image(&item) {
+                let error = squared_error(&step.item_squares(&item), fp);
+                all.push((Choice { error, cost: if skipped { 0.0 } else { composite } }, item));
+            }
+        }
+    }
+    all.sort_by(|x, y| x.0.cost.total_cmp(&y.0.cost).then(x.0.error.total_cmp(&y.0.error)));
+    let mut kept: Vec<(Choice, Item)> = Vec::new();
+    for c in all {
+        if kept.last().is_none_or(|k| c.0.error < k.0.error) {
+            kept.push(c);
+        }
+    }
+    kept
+}
+
+/// The items of the frame at the step for `target` (squared error or cost in all; see
+/// `error_budget`), children in `order`; `footprints` per node.
+pub fn plan(
+    step: &StepErrors,
+    order: ViewOrder,
+    footprints: &[Footprint],
+    costs: &Costs,
+    cache: &dyn Cache,
+    target: Target,
+) -> Plan {
+    let tree = step.tree();
+    let nodes = tree.octree.nodes.len();
+    let options: Vec<Vec<(Choice, Item)>> =
+        (0..nodes).into_par_iter().map(|n| node_choices(step, n, &footprints[n], costs, cache)).collect();
+    let children = (0..nodes)
+        .map(|n| {
+            let mut out = [0usize; 8];
+            let k = tree.children_in_order(n, order, &mut out);
+            out[..k].to_vec()
+        })
+        .collect();
+    let problem = Problem { children, choices: options.iter().map(|o| o.iter().map(|c| c.0).collect()).collect() };
+    let picks = choose(&problem, target);
+    let items = picks.picks.iter().map(|&(n, i)| options[n][i].1).collect();
+    Plan { items, error: picks.error, cost: picks.cost, met: picks.met }
+}
+
+/// The predicted squared error of a frame of `items` at the step (any selection).
+pub fn frame_error(step: &StepErrors, items: &[Item], footprints: &[Footprint]) -> f64 {
+    items.par_iter().map(|item| squared_error(&step.item_squares(item), &footprints[item.node as usize])).sum()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::tsp::build::{build, BuildOptions};
+    use crate::tsp::colour::ColourTable;
+    use crate::tsp::Metric;
+    use crate::volume::{Grid, MemorySeries};
+    use std::sync::Arc;
+
+    struct Nothing;
+    impl Cache for Nothing {
+        fn has_image(&self, _: &Item) -> bool {
+            false
+        }
+        fn has_brick(&self, _: usize, _: usize) -> bool {
+            false
+        }
+        fn skipped(&self, _: &Item) -> bool {
+            false
+        }
+    }
+
+    /// x < 8 in [0, 1], hidden by the transfer function; x >= 8 in [2, 3], visible.
+    fn setup() -> (Arc<Tree>, ColourErrors, Vec<Footprint>) {
+        let dims = [19, 9, 10];
+        let mut data = Vec::new();
+        for t in 0..6 {
+            for z in 0..dims[2] {
+                for y in 0..dims[1] {
+                    for x in 0..dims[0] {
+                        let v = 0.5 + 0.5 * ((x * 7 + y * 3 + z * 5 + t * 11) as f32 * 0.37).sin();
+                        data.push(if x < 8 { v } else { v + 2.0 });
+                    }
+                }
+            }
+        }
+        let s = MemorySeries::new(Grid::new(dims, [1.0; 3], [0.0; 3]).unwrap(), 6, data).unwrap();
+        let tree = Arc::new(build(&s, BuildOptions { brick: 8, metric: Metric::Range }, &|_, _| {}).unwrap().0);
+        let rgba = Arc::new(|v: f32| {
+            let a = ((v - 1.5) * 0.2).clamp(0.0, 1.0);
+            [a * 0.9, a * 0.5, a * 0.1, a]
+        });
+        let errors = ColourErrors::new(tree.clone(), ColourTable::new(rgba, tree.value_range, &[1.5])).unwrap();
+        // Seen along z: the box's x-y face, its z depth.
+        let footprints = tree
+            .octree
+            .nodes
+            .iter()
+            .map(|n| {
+                let e: Vec<f64> = (0..3).map(|a| (n.hi[a] - n.lo[a]) as f64).collect();
+                Footprint {
+                    area: e[0] * e[1],
+                    depth: e[2],
+                    rect: (e[0] + 2.0) * (e[1] + 2.0),
+                    samples: 2.0 * e[0] * e[1] * e[2],
+                }
+            })
+            .collect();
+        (tree, errors, footprints)
+    }
+
+    const COSTS: Costs = Costs { sample: 1e-5, brick: 0.05, mean_pixel: 1e-5, composite_pixel: 1e-6 };
+
+    #[test]
+    fn the_exact_frame_at_no_error_and_the_hidden_region_as_one_mean_at_any() {
+        let (tree, errors, fp) = setup();
+        let step = StepErrors::new(&errors, 3);
+        let exact = plan(&step, ViewOrder::Ids, &fp, &COSTS, &Nothing, Target::Error(0.0));
+        assert!(exact.met && exact.error == 0.0);
+        let mut want: Vec<u32> = tree.octree.leaves.clone();
+        let mut got: Vec<u32> = exact.items.iter().filter(|i| i.kind == Kind::Data).map(|i| i.node).collect();
+        want.sort();
+        got.sort();
+        // The hidden leaves have MEAN items of no error that cost less than their data.
+        let hidden: Vec<u32> = want.iter().copied().filter(|&l| tree.octree.nodes[l as usize].hi[0] <= 8).collect();
+        assert!(!hidden.is_empty());
+        assert_eq!(got, want.iter().copied().filter(|l| !hidden.contains(l)).collect::<Vec<_>>());
+        assert_eq!(frame_error(&step, &exact.items, &fp), 0.0);
+        // Anything goes: the root as one MEAN item, the cheapest frame (over the step itself:
+        // nothing is cached, so every span's MEAN costs the same and the step's errs least).
+        let coarse = plan(&step, ViewOrder::Ids, &fp, &COSTS, &Nothing, Target::Error(f64::INFINITY));
+        assert_eq!(coarse.items.len(), 1);
+        assert_eq!((coarse.items[0].node, coarse.items[0].kind, coarse.items[0].a), (0, Kind::Mean, 3));
+        // In between, the predicted error is the items' and within the budget, cheaper than exact.
+        let budget = 0.3 * coarse.error;
+        let mid = plan(&step, ViewOrder::Ids, &fp, &COSTS, &Nothing, Target::Error(budget));
+        assert!(mid.met && mid.error <= budget && mid.cost < exact.cost && mid.cost > coarse.cost);
+        assert!((frame_error(&step, &mid.items, &fp) - mid.error).abs() <= 1e-9 * mid.error);
+        // A time budget: within it, and better than the cheapest frame.
+        let timed = plan(&step, ViewOrder::Ids, &fp, &COSTS, &Nothing, Target::Cost(mid.cost));
+        assert!(timed.met && timed.cost <= mid.cost && timed.error < coarse.error);
+        let all = plan(&step, ViewOrder::Ids, &fp, &COSTS, &Nothing, Target::Cost(exact.cost));
+        assert_eq!(all.error, 0.0);
+    }
+}

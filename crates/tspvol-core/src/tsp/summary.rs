@@ -30,7 +30,7 @@ pub const LEVELS: u32 = 24;
 pub const FULL: u64 = u16::MAX as u64;
 
 /// Bins per (leaf, span) for a brick of side `brick`: as many as the brick's side, from 8 to
-/// 32, so that the summaries stay a few percent of the data at small bricks (3.7% at 8) and
+/// 32, so that the summaries stay a few percent of the data at small bricks (3.9% at 8) and
 /// resolve steep transfer functions at large ones.
 pub fn bins_for_brick(brick: usize) -> usize {
     brick.clamp(8, 32)

@@ -81,6 +81,7 @@ def expected_summaries(data, tree):
     first = np.zeros_like(level)
     counts = np.zeros((len(leaves), len(spans), bins + 1), np.int64)
     deviation = np.zeros((len(leaves), max(len(inner), 1), bins + 1, 2), np.int64)
+    lines = np.zeros((len(leaves), len(spans), 3), np.int64)
     for li, n in enumerate(leaves):
         x0, x1, y0, y1, z0, z1 = (int(nodes[k][n]) for k in ("x0", "x1", "y0", "y1", "z0", "z1"))
         voxels = (x1 - x0) * (y1 - y0) * (z1 - z0)
@@ -89,7 +90,14 @@ def expected_summaries(data, tree):
             finite = np.isfinite(block)
             if not finite.any():
                 counts[li, si, bins] = FULL
+                lines[li, si] = FULL
                 continue
+            variance = block[finite].var()
+            for axis, numpy_axis in enumerate((3, 2, 1)):  # x, y, z
+                with np.errstate(invalid="ignore"):
+                    means = np.nanmean(block, axis=numpy_axis)
+                ratio = means[np.isfinite(means)].var() / variance if variance > 0 else 1.0
+                lines[li, si, axis] = math.ceil(min(max(ratio, 0.0), 1.0) * FULL)
             vmin, vmax = block[finite].min(), block[finite].max()
             lv, f = place(vmin, vmax, lo, hi, bins)
             level[li, si], first[li, si] = lv, f
@@ -115,7 +123,7 @@ def expected_summaries(data, tree):
                 rms = np.sqrt(sum_m2 / (vox * n_steps))
                 code = np.ceil(np.sqrt(rms / (vmax - vmin)) * FULL)
             deviation[li, row, :bins, 1] = np.where((vox > 0) & (rms > 0), np.minimum(code, FULL), 0)
-    return {"level": level, "first": first, "counts": counts, "deviation": deviation}
+    return {"level": level, "first": first, "counts": counts, "deviation": deviation, "lines": lines}
 
 
 @pytest.mark.parametrize("brick,missing", [(8, True), (16, False)])
@@ -126,12 +134,13 @@ def test_summaries_equal_a_numpy_recomputation_from_the_raw_voxels(brick, missin
     want = expected_summaries(data, memory)
     for tree in (memory, stored, tspvol.open(tmp_path / "s.tsp")):
         got = tree.summaries()
-        assert got["bins"] == min(max(brick, 8), 32)
+        assert got["bins"] == (6 if brick == 8 else min(brick, 32))
         for key in ("level", "first", "counts"):
             np.testing.assert_array_equal(got[key], want[key], err_msg=key)
         np.testing.assert_array_equal(got["deviation"][..., 0], want["deviation"][..., 0])
         # The RMS deviations come from Chan's merges in the core and numpy's two passes here.
         assert np.abs(got["deviation"][..., 1].astype(np.int64) - want["deviation"][..., 1]).max() <= 1
+        assert np.abs(got["lines"].astype(np.int64) - want["lines"]).max() <= 1
     assert (want["counts"][..., :-1] > 0).sum() > 3 * memory.summaries()["level"].size, "values fill several bins"
     if missing:
         assert (want["counts"][..., -1] == FULL).any() and (want["deviation"][..., -1, 0] > 0).any()

@@ -5,7 +5,8 @@
 //!
 //! - `summary_place`: uint32 `[leaves, 2T - 1]`, level << 24 | first cell of each (leaf, span);
 //! - `summary_counts`: uint16 `[leaves, 2T - 1, K + 1]`;
-//! - `summary_deviation`: uint16 `[leaves, max(T - 1, 1), K + 1, 2]`.
+//! - `summary_deviation`: uint16 `[leaves, max(T - 1, 1), K + 1, 2]`;
+//! - `summary_lines`: uint16 `[leaves, 2T - 1, 3]`.
 
 use std::path::Path;
 use std::sync::Arc;
@@ -26,8 +27,9 @@ pub const SINCE_VERSION: u64 = 2;
 const PLACE: Table = Table { name: "summary_place", dims: &["leaf", "span"] };
 const COUNTS: Table = Table { name: "summary_counts", dims: &["leaf", "span", "bin"] };
 const DEVIATION: Table = Table { name: "summary_deviation", dims: &["leaf", "inner_span", "bin", "field"] };
+const LINES: Table = Table { name: "summary_lines", dims: &["leaf", "span", "axis"] };
 /// The summary tables, in the order `open` checks them.
-pub(super) const SUMMARY_TABLES: [&Table; 3] = [&PLACE, &COUNTS, &DEVIATION];
+pub(super) const SUMMARY_TABLES: [&Table; 4] = [&PLACE, &COUNTS, &DEVIATION, &LINES];
 
 impl TableElement for u16 {
     const FILL: u16 = 0;
@@ -42,10 +44,10 @@ impl TableElement for u32 {
     }
 }
 
-fn shapes(summary_bins: usize, leaves: usize, time: &TimeTree) -> [Vec<u64>; 3] {
+fn shapes(summary_bins: usize, leaves: usize, time: &TimeTree) -> [Vec<u64>; 4] {
     let (spans, rows, w) = (time.len() as u64, inner_spans(time).1 as u64, summary_bins as u64 + 1);
     let leaves = leaves as u64;
-    [vec![leaves, spans], vec![leaves, spans, w], vec![leaves, rows, w, 2]]
+    [vec![leaves, spans], vec![leaves, spans, w], vec![leaves, rows, w, 2], vec![leaves, spans, 3]]
 }
 
 /// Writes the summary tables; adds their content hashes to `hashes`.
@@ -56,11 +58,12 @@ pub(super) fn write(
     time: &TimeTree,
     hashes: &mut Map<String, Value>,
 ) -> Result<()> {
-    let [place, counts, deviation] = shapes(summary.bins, summary.leaves(), time);
+    let [place, counts, deviation, lines] = shapes(summary.bins, summary.leaves(), time);
     let mut put = |table: &Table, hash: u64| hashes.insert(table.name.into(), codec::hash_text(hash).into());
     put(&PLACE, write_table(path, fs, &PLACE, place, summary.place.clone())?);
     put(&COUNTS, write_table(path, fs, &COUNTS, counts, summary.counts.clone())?);
     put(&DEVIATION, write_table(path, fs, &DEVIATION, deviation, summary.deviation.clone())?);
+    put(&LINES, write_table(path, fs, &LINES, lines, summary.lines.clone())?);
     Ok(())
 }
 
@@ -109,6 +112,7 @@ pub(super) fn read(
     let place: Vec<u32> = read_table(path, &PLACE, &shapes[0], hash(&PLACE)?)?;
     let counts: Vec<u16> = read_table(path, &COUNTS, &shapes[1], hash(&COUNTS)?)?;
     let deviation: Vec<u16> = read_table(path, &DEVIATION, &shapes[2], hash(&DEVIATION)?)?;
+    let lines: Vec<u16> = read_table(path, &LINES, &shapes[3], hash(&LINES)?)?;
     // Every place must be the one the (leaf, span)'s range gives: the bins then index within
     // the lattice, and a table that disagrees with the statistics is named.
     let lattice = Lattice::new(value_range);
@@ -130,7 +134,7 @@ pub(super) fn read(
         }
     }
     let (inner, _) = inner_spans(time);
-    Ok(Summary { bins, lattice, place, counts, deviation, inner })
+    Ok(Summary { bins, lattice, place, counts, deviation, lines, inner })
 }
 
 /// How many tables a store of `version` has.

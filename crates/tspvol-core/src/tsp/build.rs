@@ -238,8 +238,7 @@ fn statistics(
         .par_iter()
         .enumerate()
         .map(|(leaf, _)| {
-            let summary =
-                LeafSummary::new(bins, lattice, &time, source.layout().leaves[leaf].own_dims().iter().product());
+            let summary = LeafSummary::new(bins, lattice, &time, source.layout().leaves[leaf].own_dims());
             let result = LeafPass::new(source, leaf, options.metric, range, &time, summary).run();
             progress(done.fetch_add(1, Ordering::Relaxed) + 1, total);
             result

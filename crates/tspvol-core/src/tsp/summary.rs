@@ -19,7 +19,13 @@
 //! - `deviation` (inner spans only, the T - 1 of them in preorder): per bin of the voxels'
 //!   means over the span (voxels finite at every step of it), the fraction of the leaf's
 //!   voxels in the bin and `ceil(sqrt(rms / (max - min)) * 65535)` of their RMS deviation from
-//!   their means; then the fraction of voxels missing at some steps of the span only.
+//!   their means; then the fraction of voxels missing at some steps of the span only;
+//! - `lines`: per axis (x, y, z), how much of the values' variance survives averaging along the
+//!   brick: the variance of the means of its lines of voxels along that axis (each line at each
+//!   step, over its finite voxels) over the variance of its values, `ceil(ratio * 65535)` (the
+//!   ratio clamped to [0, 1]; 1 where the values do not vary). A ray through the brick along
+//!   that axis sees the line's mean, so the error of drawing the brick as one constant shrinks
+//!   by this ratio where the data vary within it, and not where they vary across bricks.
 
 use super::TimeTree;
 use crate::stats::Moments;
@@ -29,11 +35,16 @@ pub const LEVELS: u32 = 24;
 /// A stored fraction is `ceil(fraction * FULL)`.
 pub const FULL: u64 = u16::MAX as u64;
 
-/// Bins per (leaf, span) for a brick of side `brick`: as many as the brick's side, from 8 to
-/// 32, so that the summaries stay a few percent of the data at small bricks (3.9% at 8) and
-/// resolve steep transfer functions at large ones.
+/// Bins per (leaf, span) for a brick of side `brick`: 6 at 8 (so that the summaries stay
+/// within 5% of the data even for small grids of part bricks: 3.7% for whole bricks), the
+/// brick's side from 16 to 32 (0.95% at 16, 0.22% at 32), resolving steep transfer functions
+/// where it costs little.
 pub fn bins_for_brick(brick: usize) -> usize {
-    brick.clamp(8, 32)
+    if brick <= 8 {
+        6
+    } else {
+        brick.min(32)
+    }
 }
 
 /// Cells of the finest level over the series' value range.
@@ -152,6 +163,8 @@ pub struct Summary {
     /// `(bins + 1) * 2` codes per (leaf, inner span), inner spans numbered in preorder; one row
     /// of zeros per leaf when the series has one step.
     pub deviation: Vec<u16>,
+    /// Three line-variance ratios per (leaf, span).
+    pub lines: Vec<u16>,
     /// The number of each span among the inner spans (`u32::MAX` for a time leaf).
     pub inner: Vec<u32>,
 }
@@ -177,7 +190,13 @@ pub fn inner_spans(time: &TimeTree) -> (Vec<u32>, usize) {
 
 impl Summary {
     pub fn bytes(&self) -> usize {
-        self.place.len() * 4 + (self.counts.len() + self.deviation.len()) * 2
+        self.place.len() * 4 + (self.counts.len() + self.deviation.len() + self.lines.len()) * 2
+    }
+
+    /// The line-variance ratios of (leaf, span) along x, y and z.
+    pub fn lines(&self, leaf: usize, span: usize, spans: usize) -> [f64; 3] {
+        let at = (leaf * spans + span) * 3;
+        std::array::from_fn(|a| self.lines[at + a] as f64 / FULL as f64)
     }
 
     pub fn place(&self, leaf: usize, span: usize, spans: usize) -> Place {
@@ -209,11 +228,20 @@ impl Summary {
     /// Assembles the summaries of every leaf (in leaf order).
     pub fn assemble(bins: usize, lattice: Lattice, time: &TimeTree, leaves: Vec<LeafSummary>) -> Summary {
         let (inner, _) = inner_spans(time);
-        let mut s = Summary { bins, lattice, place: Vec::new(), counts: Vec::new(), deviation: Vec::new(), inner };
+        let mut s = Summary {
+            bins,
+            lattice,
+            place: Vec::new(),
+            counts: Vec::new(),
+            deviation: Vec::new(),
+            lines: Vec::new(),
+            inner,
+        };
         for leaf in leaves {
             s.place.extend(leaf.place);
             s.counts.extend(leaf.counts);
             s.deviation.extend(leaf.deviation);
+            s.lines.extend(leaf.lines);
         }
         s
     }
@@ -225,6 +253,10 @@ pub struct LeafSummary {
     bins: usize,
     lattice: Lattice,
     voxels: u64,
+    /// Own voxels per axis.
+    dims: [usize; 3],
+    /// Per span, the moments of the line means along x, y and z (exact, merged into parents).
+    line_moments: Vec<[Moments; 3]>,
     /// Exact counts per span (`bins + 1` each) while the pass runs; merged into parents.
     exact: Vec<u64>,
     places: Vec<Place>,
@@ -232,16 +264,21 @@ pub struct LeafSummary {
     pub place: Vec<u32>,
     pub counts: Vec<u16>,
     pub deviation: Vec<u16>,
+    pub lines: Vec<u16>,
 }
 
 impl LeafSummary {
-    pub fn new(bins: usize, lattice: Lattice, time: &TimeTree, voxels: usize) -> LeafSummary {
+    /// The summaries of a leaf of `dims` own voxels (x, y, z).
+    pub fn new(bins: usize, lattice: Lattice, time: &TimeTree, dims: [usize; 3]) -> LeafSummary {
         let spans = time.len();
         let (inner, rows) = inner_spans(time);
         LeafSummary {
             bins,
             lattice,
-            voxels: voxels as u64,
+            voxels: dims.iter().product::<usize>() as u64,
+            dims,
+            line_moments: vec![[Moments::EMPTY; 3]; spans],
+            lines: vec![0; spans * 3],
             exact: vec![0; spans * (bins + 1)],
             places: vec![Place::default(); spans],
             inner,
@@ -251,12 +288,15 @@ impl LeafSummary {
         }
     }
 
-    fn store_counts(&mut self, s: usize, values: u64) {
+    fn store_counts(&mut self, s: usize, values: u64, m: &Moments) {
         let w = self.bins + 1;
         for k in 0..w {
             self.counts[s * w + k] = fraction(self.exact[s * w + k], values);
         }
         self.place[s] = self.places[s].pack();
+        for a in 0..3 {
+            self.lines[s * 3 + a] = line_code(&self.line_moments[s][a], m);
+        }
     }
 
     /// Time leaf `s`: the own voxels of one step (`values[i]` where `present[i]`), whose finite
@@ -273,7 +313,8 @@ impl LeafSummary {
                 row[bins] += 1;
             }
         }
-        self.store_counts(s, self.voxels);
+        self.line_moments[s] = line_means(values, present, self.dims);
+        self.store_counts(s, self.voxels, m);
     }
 
     /// Inner span `s` of `steps` steps with children `left` and `right`, whose values have
@@ -305,7 +346,8 @@ impl LeafSummary {
             }
             self.exact[s * w + bins] += self.exact[child * w + bins];
         }
-        self.store_counts(s, self.voxels * steps as u64);
+        self.line_moments[s] = std::array::from_fn(|a| self.line_moments[left][a].merge(&self.line_moments[right][a]));
+        self.store_counts(s, self.voxels * steps as u64, m);
 
         // The voxels' means and deviations over the span.
         let n = steps as f64;
@@ -330,6 +372,48 @@ impl LeafSummary {
             }
         }
     }
+}
+
+/// The moments of the means of the lines of voxels along x, y and z of one step's own voxels
+/// (x fastest; `values[i]` where `present[i]`), over their finite voxels.
+fn line_means(values: &[f64], present: &[f64], [nx, ny, nz]: [usize; 3]) -> [Moments; 3] {
+    let at = |x: usize, y: usize, z: usize| (z * ny + y) * nx + x;
+    let line = |points: &mut dyn Iterator<Item = usize>| {
+        let (mut sum, mut n) = (0.0, 0.0);
+        for i in points {
+            if present[i] > 0.0 {
+                sum += values[i];
+                n += 1.0;
+            }
+        }
+        (n > 0.0).then(|| sum / n)
+    };
+    let along_x: Vec<f64> = (0..ny * nz).filter_map(|yz| line(&mut (0..nx).map(|x| at(x, yz % ny, yz / ny)))).collect();
+    let along_y: Vec<f64> = (0..nx * nz).filter_map(|xz| line(&mut (0..ny).map(|y| at(xz % nx, y, xz / nx)))).collect();
+    let along_z: Vec<f64> = (0..nx * ny).filter_map(|xy| line(&mut (0..nz).map(|z| at(xy % nx, xy / nx, z)))).collect();
+    [along_x, along_y, along_z].map(|means| two_pass(&means))
+}
+
+/// Moments of f64 values in two passes (the mean, then the squared deviations from it).
+fn two_pass(values: &[f64]) -> Moments {
+    if values.is_empty() {
+        return Moments::EMPTY;
+    }
+    let count = values.len() as f64;
+    let mean = values.iter().sum::<f64>() / count;
+    let (min, max) = values.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
+    let m2 = if min == max { 0.0 } else { values.iter().map(|v| (v - mean).powi(2)).sum() };
+    Moments { count, mean, m2, min, max }
+}
+
+/// `ceil(ratio * FULL)` of the variance of the line means over that of the values (1 where
+/// the values do not vary).
+fn line_code(lines: &Moments, values: &Moments) -> u16 {
+    let (var_lines, var_values) = (lines.m2 / lines.count.max(1.0), values.m2 / values.count.max(1.0));
+    if !(var_values > 0.0) {
+        return FULL as u16;
+    }
+    ((var_lines / var_values).clamp(0.0, 1.0) * FULL as f64).ceil() as u16
 }
 
 #[cfg(test)]

@@ -63,6 +63,13 @@ def place(vmin, vmax, lo, hi, bins):
     return level, i0 >> (LEVELS - level)
 
 
+def ratio_code(lines, voxels):
+    """ceil(ratio * 255) of a line variance over the voxels' (255 where they do not vary)."""
+    if not voxels > 0:
+        return 255
+    return math.ceil(min(max(lines / voxels, 0.0), 1.0) * 255)
+
+
 def fraction(part, whole):
     return np.minimum((np.asarray(part, dtype=np.int64) * FULL + whole - 1) // whole, FULL)
 
@@ -81,7 +88,7 @@ def expected_summaries(data, tree):
     first = np.zeros_like(level)
     counts = np.zeros((len(leaves), len(spans), bins + 1), np.int64)
     deviation = np.zeros((len(leaves), max(len(inner), 1), bins + 1, 2), np.int64)
-    lines = np.zeros((len(leaves), len(spans), 3), np.int64)
+    lines = np.zeros((len(leaves), len(spans), 6), np.int64)
     for li, n in enumerate(leaves):
         x0, x1, y0, y1, z0, z1 = (int(nodes[k][n]) for k in ("x0", "x1", "y0", "y1", "z0", "z1"))
         voxels = (x1 - x0) * (y1 - y0) * (z1 - z0)
@@ -90,14 +97,14 @@ def expected_summaries(data, tree):
             finite = np.isfinite(block)
             if not finite.any():
                 counts[li, si, bins] = FULL
-                lines[li, si] = FULL
+                lines[li, si, :3] = 255
+                lines[li, si, 3:] = 0 if a == b else 255
                 continue
             variance = block[finite].var()
             for axis, numpy_axis in enumerate((3, 2, 1)):  # x, y, z
                 with np.errstate(invalid="ignore"):
                     means = np.nanmean(block, axis=numpy_axis)
-                ratio = means[np.isfinite(means)].var() / variance if variance > 0 else 1.0
-                lines[li, si, axis] = math.ceil(min(max(ratio, 0.0), 1.0) * FULL)
+                lines[li, si, axis] = ratio_code(means[np.isfinite(means)].var(), variance)
             vmin, vmax = block[finite].min(), block[finite].max()
             lv, f = place(vmin, vmax, lo, hi, bins)
             level[li, si], first[li, si] = lv, f
@@ -111,9 +118,9 @@ def expected_summaries(data, tree):
             per_voxel = finite.reshape(n_steps, -1).sum(axis=0)
             whole = per_voxel == n_steps
             flat = block.reshape(n_steps, -1)[:, whole]
-            means = flat.mean(axis=0)
-            m2 = ((flat - means) ** 2).sum(axis=0)
-            kb = np.clip((cells(means, lo, hi) >> (LEVELS - lv)) - f, 0, bins - 1)
+            # Differences from each voxel's value at the span's first step.
+            m2 = ((flat - flat[0]) ** 2).sum(axis=0)
+            kb = np.clip((cells(flat[0], lo, hi) >> (LEVELS - lv)) - f, 0, bins - 1)
             vox = np.bincount(kb, minlength=bins)
             sum_m2 = np.bincount(kb, weights=m2, minlength=bins)
             row = inner.index((a, b))
@@ -123,6 +130,14 @@ def expected_summaries(data, tree):
                 rms = np.sqrt(sum_m2 / (vox * n_steps))
                 code = np.ceil(np.sqrt(rms / (vmax - vmin)) * FULL)
             deviation[li, row, :bins, 1] = np.where((vox > 0) & (rms > 0), np.minimum(code, FULL), 0)
+            # How the lines' means change over the span, against the voxels' changes.
+            voxel_change = m2.sum() / (max(len(m2), 1) * n_steps)
+            for axis, numpy_axis in enumerate((3, 2, 1)):
+                with np.errstate(invalid="ignore"):
+                    means = np.nanmean(block, axis=numpy_axis)  # (steps, line, line)
+                whole_lines = np.isfinite(means).all(axis=0)
+                line_change = ((means - means[0]) ** 2).sum(axis=0)[whole_lines].sum()
+                lines[li, si, 3 + axis] = ratio_code(line_change / (max(whole_lines.sum(), 1) * n_steps), voxel_change)
     return {"level": level, "first": first, "counts": counts, "deviation": deviation, "lines": lines}
 
 

@@ -37,7 +37,7 @@ __all__ = ["animate", "Animation", "parse_steps", "orbit_camera", "stats_path_fo
 STATS_COLUMNS = (
     "frame", "step", "time", "orbit_deg", "ms", "traverse_ms", "render_ms", "composite_ms",
     "items_mean", "items_data", "items_skipped", "images_reused", "images_rendered",
-    "bricks_loaded", "bytes_read", "samples",
+    "bricks_loaded", "bytes_read", "samples", "predicted_psnr",
 )
 
 
@@ -120,6 +120,7 @@ def animate(
     *,
     spatial_tol: float = 0.0,
     temporal_tol: float = 0.0,
+    quality: dict | None = None,
     orbit: float | None = None,
     fps: float = 10.0,
     colorbar: bool = True,
@@ -134,7 +135,8 @@ def animate(
 ) -> Animation:
     """Renders ``steps`` (default: every step; a string such as ``"0:30"`` is read by
     :func:`parse_steps`) with ``renderer`` and writes the movie ``path`` (``.mp4`` or ``.gif``)
-    at ``fps`` frames per second.
+    at ``fps`` frames per second, each frame rendered with the tolerances and ``quality``, the
+    other keywords of :meth:`Renderer.render` (``error``, ``target_psnr``, ``target_ms``).
 
     ``orbit`` turns the camera by that many degrees about the vertical axis over the movie
     (frame i of n at ``orbit * i / n``, so 360 loops without a repeated frame); the renderer's
@@ -188,7 +190,7 @@ def animate(
             if reference:
                 frame = renderer.render_reference(int(t))
             else:
-                frame = renderer.render(int(t), spatial_tol, temporal_tol)
+                frame = renderer.render(int(t), spatial_tol, temporal_tol, **(quality or {}))
             writer.append(labels.draw(frame.to_uint8(), frame.t, renderer.camera))
             rows.append(_row(i, frame, degrees, times))
             if bar is not None:

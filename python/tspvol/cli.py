@@ -77,6 +77,8 @@ _CLI_WORDS = [
     (r"\btransfer function: a log scale\b", "--scale log"),
     (r"\bspatial_tol\b", "--spatial-tol"),
     (r"\btemporal_tol\b", "--temporal-tol"),
+    (r"\btarget_psnr\b", "--psnr"),
+    (r"\btarget_ms\b", "--ms"),
     (r"\bmemory_budget\b", "--memory-budget"),
     (r"^brick\b", "--brick"),
     (r"^metric\b", "--metric"),
@@ -220,6 +222,11 @@ class Metric(str, Enum):
 class Mode(str, Enum):
     composite = "composite"
     mip = "mip"
+
+
+class ErrorKind(str, Enum):
+    data = "data"
+    colour = "colour"
 
 
 INPUT_HELP = (f"A data set, optionally sized: {describe_inputs()}; or input files: a .npy file holding a "
@@ -368,10 +375,37 @@ class ViewOptions(OptionGroup):
 
 @dataclass
 class ToleranceOptions(OptionGroup):
+    """How close to the exact frame: a quality target in dB or a time budget (the cheapest
+    frame that meets the one, the best one within the other), or the raw tolerances."""
+
+    psnr: Optional[float] = _option(typer.Option(
+        None, "--psnr", min=0.0, metavar="DB",
+        help="Quality target: each frame as fast as its predicted PSNR against the exact frame allows, at "
+             "least DB (40 is hard to tell from exact; inf = exact). Needs a store of format version 2."),
+        Optional[float])
+    ms: Optional[float] = _option(typer.Option(
+        None, "--ms", min=0.0, metavar="MS",
+        help="Time budget: each frame the best predicted quality within MS milliseconds."), Optional[float])
     spatial_tol: float = _option(typer.Option(
-        0.0, "--spatial-tol", "--ts", min=0.0, help="Spatial error tolerance (0 = exact)."), float)
+        0.0, "--spatial-tol", "--ts", min=0.0, help="Advanced: spatial error tolerance (0 = exact)."), float)
     temporal_tol: float = _option(typer.Option(
-        0.0, "--temporal-tol", "--tt", min=0.0, help="Temporal error tolerance (0 = exact)."), float)
+        0.0, "--temporal-tol", "--tt", min=0.0, help="Advanced: temporal error tolerance (0 = exact)."), float)
+    error: ErrorKind = _option(typer.Option(
+        ErrorKind.data, "--error",
+        help="Advanced: what the tolerances are compared with: data (the build's statistics) or colour "
+             "(colour errors under the transfer function, premultiplied RGBA per voxel length)."), ErrorKind)
+
+    def quality(self) -> dict[str, Any]:
+        """The keywords of ``Renderer.render`` these options give (besides the tolerances)."""
+        return {"error": self.error.value, "target_psnr": self.psnr, "target_ms": self.ms}
+
+    def describe(self) -> str:
+        if self.psnr is not None:
+            return f"psnr>={self.psnr:g} dB"
+        if self.ms is not None:
+            return f"ms<={self.ms:g}"
+        colour = " (colour)" if self.error is ErrorKind.colour else ""
+        return f"ts={self.spatial_tol:g} tt={self.temporal_tol:g}{colour}"
 
 
 @dataclass
@@ -511,7 +545,7 @@ def render(
     tree, _, _ = _tree_of(input, inputs, show, check_step=t)
     renderer = renderer_options.renderer(tree, settings.replace(camera=view.camera(tree)))
     ts, tt = tolerances.spatial_tol, tolerances.temporal_tol
-    frame = renderer.render_reference(t) if renderer_options.reference else renderer.render(t, ts, tt)
+    frame = renderer.render_reference(t) if renderer_options.reference else renderer.render(t, ts, tt, **tolerances.quality())
     if colorbar or label or axes:
         import imageio.v3 as iio
 
@@ -520,17 +554,19 @@ def render(
         iio.imwrite(out, burn_in(frame, renderer, colorbar=colorbar, label=label, axes=axes), extension=".png")
     else:
         frame.save(out)
-    typer.echo(frame_summary(frame, renderer_options.reference, ts, tt, out))
+    typer.echo(frame_summary(frame, renderer_options.reference, tolerances.describe(), out))
 
 
-def frame_summary(frame, reference: bool, spatial_tol: float, temporal_tol: float, out: Path) -> str:
-    """The frame's statistics in one line."""
+def frame_summary(frame, reference: bool, quality: str, out: Path) -> str:
+    """The frame's statistics in one line; ``quality`` says what it was rendered for."""
     s = frame.stats
     head = f"step {frame.t} {frame.width}x{frame.height}"
     if reference:
         return f"{head} reference: {s['ms']:.1f} ms, {s['samples']} samples -> {out}"
+    predicted = s.get("predicted_psnr", math.nan)
+    psnr = "" if math.isnan(predicted) else f"predicted PSNR {predicted:.1f} dB; "
     return (
-        f"{head} ts={spatial_tol:g} tt={temporal_tol:g}: {s['ms']:.1f} ms "
+        f"{head} {quality}: {s['ms']:.1f} ms; {psnr}"
         f"(traverse {s.get('traverse_ms', 0.0):.1f}, render {s.get('render_ms', 0.0):.1f}, composite {s.get('composite_ms', 0.0):.1f}); "
         f"items mean/data/skipped {s['items_mean']}/{s['items_data']}/{s['items_skipped']}; "
         f"images reused/rendered {s['images_reused']}/{s['images_rendered']}; "
@@ -743,7 +779,8 @@ def animate(
     chosen = animation.parse_steps(steps, tree.steps) if steps is not None else range(tree.steps)
     renderer = renderer_options.renderer(tree, settings.replace(camera=view.camera(tree)))
     movie = animation.animate(renderer, out, chosen, spatial_tol=tolerances.spatial_tol,
-                              temporal_tol=tolerances.temporal_tol, orbit=orbit, fps=fps, colorbar=colorbar,
+                              temporal_tol=tolerances.temporal_tol, quality=tolerances.quality(), orbit=orbit,
+                              fps=fps, colorbar=colorbar,
                               label=label, axes=axes, times=times, stats=True if stats is None else stats,
                               progress=show, reference=renderer_options.reference)
     rows = movie.rows

@@ -2,18 +2,20 @@
 
 from __future__ import annotations
 
+import math
 import numbers
 from typing import Any, Iterable, Iterator
 
 import numpy as np
 
 from . import _core
+from ._checks import flag, real
 from ._units import parse_bytes
 from .camera import Camera
 from .errors import InputTypeError, ParameterError
 from .settings import RenderSettings
 from .transfer import TransferFunction
-from .tree import Tree, _step, _tolerance
+from .tree import Tree, _error_kind, _step, _tolerance
 
 __all__ = ["Renderer", "Frame", "DEFAULT_MEMORY_BUDGET"]
 
@@ -267,12 +269,41 @@ class Renderer:
         self._core.clear_cache()
 
     # -- rendering --------------------------------------------------------------------------
-    def render(self, t: int, spatial_tol: float = 0.0, temporal_tol: float = 0.0) -> Frame:
-        """The frame at step ``t`` with the given tolerances (0 and 0 render the exact image)."""
+    def render(self, t: int, spatial_tol: float = 0.0, temporal_tol: float = 0.0, *, error: str = "data",
+               target_psnr: float | None = None, target_ms: float | None = None, measure: bool = False) -> Frame:
+        """The frame at step ``t``.
+
+        With tolerances (0 and 0 render the exact image), the traversal of DESIGN.md compares
+        them with the build's statistics (``error="data"``, the tree's metric) or with the
+        colour errors under this renderer's transfer function (``error="colour"``: RMS
+        premultiplied RGBA per unit length, see :meth:`Tree.colour_errors`).
+
+        With a target instead, each part of the volume is drawn as its data, its mean or a
+        cached image of an earlier step, chosen from the colour errors and the screen
+        footprints: ``target_psnr`` (dB) the cheapest frame whose predicted PSNR against the
+        exact frame is at least that (``inf``: the exact frame), ``target_ms`` the best
+        predicted quality the time budget allows (from the costs measured on earlier frames).
+        Both need a tree with value summaries (a store of format version 2) and
+        ``mode="composite"``.
+
+        ``frame.stats["predicted_psnr"]`` is the predicted PSNR (dB; NaN when it cannot be
+        predicted: a version 1 store, or MIP); with ``measure=True`` the reference frame is
+        rendered too and ``frame.stats["measured_psnr"]`` is the PSNR against it (over black,
+        as :func:`tspvol.quality.psnr`)."""
         ts = _tolerance(spatial_tol, "spatial_tol")
         tt = _tolerance(temporal_tol, "temporal_tol")
-        image, stats = self._core.render(_step(t), ts, tt)
-        return Frame(image, stats, int(t), self.background, spatial_tol=ts, temporal_tol=tt)
+        colour = _error_kind(error) == "colour"
+        psnr, ms = _targets(target_psnr, target_ms, ts, tt)
+        image, stats = self._core.render(_step(t), ts, tt, colour, psnr, ms)
+        frame = Frame(image, stats, int(t), self.background, spatial_tol=ts, temporal_tol=tt, error=error,
+                      target_psnr=psnr, target_ms=ms)
+        if flag(measure, "measure"):
+            from .quality import over_black, psnr as psnr_of
+
+            reference = self.render_reference(t)
+            frame.stats["measured_psnr"] = psnr_of(over_black(reference), over_black(frame))
+            frame.stats["reference_ms"] = reference.stats["ms"]
+        return frame
 
     def render_reference(self, t: int) -> Frame:
         """The frame at step ``t`` from the reference renderer: one plain ray march through the
@@ -280,16 +311,40 @@ class Renderer:
         image, stats = self._core.render_reference(_step(t))
         return Frame(image, stats, int(t), self.background, reference=True)
 
-    def iter_time(self, steps: Iterable[int] | None = None, spatial_tol: float = 0.0, temporal_tol: float = 0.0) -> Iterator[Frame]:
-        """Frames over ``steps`` (default: every step), reusing cached partial images."""
+    def iter_time(self, steps: Iterable[int] | None = None, spatial_tol: float = 0.0, temporal_tol: float = 0.0,
+                  **quality) -> Iterator[Frame]:
+        """Frames over ``steps`` (default: every step), reusing cached partial images;
+        ``quality`` takes :meth:`render`'s keywords (``error``, ``target_psnr``,
+        ``target_ms``, ``measure``)."""
         if steps is None:
             steps = range(self._tree.steps)
         elif isinstance(steps, (str, bytes)) or not hasattr(steps, "__iter__"):
             raise InputTypeError(f"steps must be an iterable of step numbers or None, got {steps!r}")
-        _tolerance(spatial_tol, "spatial_tol")
-        _tolerance(temporal_tol, "temporal_tol")
-        return self._frames(steps, spatial_tol, temporal_tol)
+        unknown = set(quality) - {"error", "target_psnr", "target_ms", "measure"}
+        if unknown:
+            raise InputTypeError(f"iter_time() got unexpected keyword arguments {sorted(unknown)}")
+        ts = _tolerance(spatial_tol, "spatial_tol")
+        tt = _tolerance(temporal_tol, "temporal_tol")
+        _error_kind(quality.get("error", "data"))
+        _targets(quality.get("target_psnr"), quality.get("target_ms"), ts, tt)
+        return self._frames(steps, spatial_tol, temporal_tol, quality)
 
-    def _frames(self, steps, spatial_tol, temporal_tol) -> Iterator[Frame]:
+    def _frames(self, steps, spatial_tol, temporal_tol, quality) -> Iterator[Frame]:
         for t in steps:
-            yield self.render(t, spatial_tol, temporal_tol)
+            yield self.render(t, spatial_tol, temporal_tol, **quality)
+
+
+def _targets(target_psnr: Any, target_ms: Any, ts: float, tt: float) -> tuple[float | None, float | None]:
+    """The targets, checked: each None or a number (a PSNR above 0 dB, inf for the exact frame;
+    a time above 0), not both, and not beside tolerances."""
+    psnr = None if target_psnr is None else real(target_psnr, "target_psnr")
+    ms = None if target_ms is None else real(target_ms, "target_ms")
+    if psnr is not None and not psnr > 0:
+        raise ParameterError(f"target_psnr must be a PSNR in dB above 0 (inf: the exact frame), got {psnr}")
+    if ms is not None and not (0 < ms < math.inf):
+        raise ParameterError(f"target_ms must be a time in milliseconds above 0, got {ms}")
+    if psnr is not None and ms is not None:
+        raise ParameterError("give target_psnr or target_ms, not both")
+    if (psnr is not None or ms is not None) and (ts != 0 or tt != 0):
+        raise ParameterError("give tolerances (spatial_tol, temporal_tol) or a target (target_psnr, target_ms), not both")
+    return psnr, ms

@@ -11,11 +11,11 @@ use pyo3::types::PyDict;
 
 use tspvol_core::brick::{BrickSource, Layout};
 use tspvol_core::render::{
-    Camera, Frame, Mode, Projection, RenderSettings, Renderer, Scale, Shading, TransferFunction,
+    Camera, Frame, Mode, Projection, Quality, RenderSettings, Renderer, Scale, Shading, TransferFunction,
 };
 use tspvol_core::store::{self, StoreWriter};
 use tspvol_core::tsp::build::{BuildOptions, MemoryWriter};
-use tspvol_core::tsp::colour::{ColourErrors, ColourTable};
+use tspvol_core::tsp::colour::ColourErrors;
 use tspvol_core::tsp::{Metric, Tree, ViewOrder};
 use tspvol_core::volume::Grid;
 
@@ -243,7 +243,8 @@ impl CoreTree {
 
     /// The value summaries (`tsp::summary`) as arrays: `bins`, `levels`; `level`, `first`
     /// (leaves, spans); `counts` (leaves, spans, bins + 1); `deviation` (leaves, inner spans,
-    /// bins + 1, 2); `leaf_node` (the node of each leaf). A version 1 store has none (an error
+    /// bins + 1, 2); `lines` (leaves, spans, 6); `leaf_node` (the node of each leaf). A version 1
+    /// store has none (an error
     /// that says to rebuild it).
     fn summaries<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
         use tspvol_core::tsp::summary::{inner_spans, Place, LEVELS};
@@ -263,6 +264,7 @@ impl CoreTree {
         d.set_item("counts", s.counts.clone().into_pyarray(py).reshape([leaves, spans, w])?)?;
         let rows = inner_spans(&tree.time).1;
         d.set_item("deviation", s.deviation.clone().into_pyarray(py).reshape([leaves, rows, w, 2])?)?;
+        d.set_item("lines", s.lines.clone().into_pyarray(py).reshape([leaves, spans, tspvol_core::tsp::summary::LINES])?)?;
         Ok(Some(d))
     }
 
@@ -285,19 +287,9 @@ impl CoreTree {
 }
 
 /// The colour errors of `tree` under the transfer function `transfer` for samples `step` voxel
-/// lengths apart: each value's premultiplied RGBA per unit length is its sample's
-/// classification over the step in the transfer function's units.
+/// lengths apart.
 fn colour_errors(tree: &Arc<Tree>, transfer: &TransferArg<'_>, step: f64) -> tspvol_core::Result<ColourErrors> {
-    tspvol_core::tsp::colour::check_summaries(tree, "error")?;
-    tspvol_core::render::settings::check_step(step)?;
-    let tf = transfer.transfer()?;
-    let l = tree.grid.voxel_length();
-    let per_unit = step * l / tf.unit.unwrap_or(l);
-    let classifier = Arc::new(tf.classifier(tree.value_range, per_unit)?);
-    let breaks: Vec<f32> = tf.opacity.iter().map(|p| p[0] as f32).collect();
-    let scale = (1.0 / per_unit) as f32;
-    let rgba = Arc::new(move |v: f32| classifier.classify(v).map_or([0.0; 4], |q| q.map(|x| x * scale)));
-    ColourErrors::new(tree.clone(), ColourTable::new(rgba, tree.value_range, &breaks))
+    tspvol_core::render::quality::colour_errors(tree, &transfer.transfer()?, step, "error")
 }
 
 /// A build in progress: its bricks go to memory or to a store. (One per build: the size of
@@ -600,6 +592,8 @@ fn frame_to_py<'py>(py: Python<'py>, frame: Frame) -> PyResult<(Bound<'py, PyAny
         ("render_ms", s.render_ms),
         ("composite_ms", s.composite_ms),
         ("stall_ms", s.stall_ms),
+        ("predicted_psnr", s.predicted_psnr),
+        ("planned_ms", s.planned_ms),
     ] {
         d.set_item(k, v)?;
     }
@@ -644,14 +638,26 @@ impl CoreRenderer {
         self.renderer.set_settings(settings.settings().map_err(to_py)?).map_err(to_py)
     }
 
+    /// The frame at step t: with the tolerances (against colour errors when `colour`), or for
+    /// `target_psnr` or `target_ms` when one is given (the tolerances then 0).
+    #[pyo3(signature = (t, spatial_tol, temporal_tol, colour=false, target_psnr=None, target_ms=None))]
+    #[allow(clippy::too_many_arguments)]
     fn render<'py>(
         &self,
         py: Python<'py>,
         t: i64,
         spatial_tol: f64,
         temporal_tol: f64,
+        colour: bool,
+        target_psnr: Option<f64>,
+        target_ms: Option<f64>,
     ) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyDict>)> {
-        let frame = py.detach(|| self.renderer.render(t, spatial_tol, temporal_tol)).map_err(to_py)?;
+        let quality = match (target_psnr, target_ms) {
+            (Some(db), _) => Quality::Psnr(db),
+            (None, Some(ms)) => Quality::Ms(ms),
+            (None, None) => Quality::Tolerances { spatial: spatial_tol, temporal: temporal_tol, colour },
+        };
+        let frame = py.detach(|| self.renderer.render_for(t, quality)).map_err(to_py)?;
         frame_to_py(py, frame)
     }
 

@@ -6,6 +6,7 @@ pub mod camera;
 pub mod composite;
 mod image_cache;
 mod prefetch;
+pub mod quality;
 pub mod raycast;
 pub mod reference;
 pub mod renderer;
@@ -16,6 +17,7 @@ pub mod transfer;
 
 pub use camera::{Camera, Projection, Ray, View};
 pub use composite::PartialImage;
+pub use quality::Quality;
 pub use renderer::{Frame, FrameStats, RenderSettings, Renderer};
 pub use settings::Mode;
 pub use transfer::{Classifier, Scale, Shading, TransferFunction};

@@ -12,6 +12,7 @@ use super::camera::{Camera, View};
 use super::composite::{composite, maximum, mip_image, straight_alpha, PartialImage, NO_SAMPLE};
 use super::image_cache::{lock, read_brick, CacheKey, Cached, SharedCache};
 use super::prefetch::{PrefetchJob, Prefetcher};
+use super::quality::{colour_errors, footprints, seen, Quality, QualityState, Work};
 use super::raycast::{constant_run, March, OwnedBox, Skip, Taken};
 use super::reference::render_reference;
 use super::settings::Mode;
@@ -19,7 +20,10 @@ use super::transfer::{Classifier, Shading, TransferFunction};
 use crate::brick::cache::ByteLru;
 use crate::brick::{Brick, BrickSource};
 use crate::error::{Error, Result};
-use crate::tsp::traverse::{check_step, check_tolerance};
+use crate::tsp::colour::check_summaries;
+use crate::tsp::plan::{self, Cache, Footprint, StepErrors};
+use crate::tsp::target::Target;
+use crate::tsp::traverse::check_step;
 use crate::tsp::{Item, Kind, Tree};
 
 /// Every setting that changes pixels, validated together in `Renderer::new` and `set_settings`.
@@ -63,6 +67,11 @@ pub struct FrameStats {
     /// `samples`, every sample the reference renderer takes.
     pub samples_skipped: u64,
     pub cache_bytes: u64,
+    /// The predicted PSNR (dB) of the frame against the exact one: +inf for an exact frame,
+    /// NaN where it cannot be predicted (a tree without value summaries, MIP).
+    pub predicted_psnr: f64,
+    /// For a target, the time the plan expected the frame to take (ms); NaN otherwise.
+    pub planned_ms: f64,
 }
 
 pub struct Frame {
@@ -93,6 +102,8 @@ pub struct Renderer {
     /// Whether rays jump over transparent macrocells (on; off only to test that it changes
     /// nothing).
     skipping: bool,
+    /// Colour errors under the current settings and the costs measured so far.
+    quality: QualityState,
 }
 
 fn prepare(tree: &Tree, s: &RenderSettings) -> Result<Prepared> {
@@ -141,7 +152,17 @@ impl Renderer {
             ),
         };
         let cache = Arc::new(Mutex::new(ByteLru::new(memory_budget)));
-        Ok(Renderer { tree, source, settings, prepared, cache, pool, prefetcher: None, skipping: true })
+        Ok(Renderer {
+            tree,
+            source,
+            settings,
+            prepared,
+            cache,
+            pool,
+            prefetcher: None,
+            skipping: true,
+            quality: QualityState::default(),
+        })
     }
 
     pub fn tree(&self) -> &Arc<Tree> {
@@ -219,15 +240,34 @@ impl Renderer {
         }
     }
 
-    /// The frame at step `t` with the given tolerances.
+    /// The frame at step `t` with the given tolerances (against the build's statistics).
     pub fn render(&self, t: i64, spatial_tol: f64, temporal_tol: f64) -> Result<Frame> {
+        self.render_for(t, Quality::tolerances(spatial_tol, temporal_tol))
+    }
+
+    /// The frame at step `t` rendered for `quality` (`render::quality`).
+    pub fn render_for(&self, t: i64, quality: Quality) -> Result<Frame> {
         let t = check_step(&self.tree, t)?;
-        check_tolerance("spatial_tol", spatial_tol)?;
-        check_tolerance("temporal_tol", temporal_tol)?;
-        let frame = self.install(|| self.render_frame(t, spatial_tol, temporal_tol))?;
+        quality.check()?;
+        if quality.colour() {
+            check_summaries(&self.tree, quality.parameter())?;
+            if self.settings.mode == Mode::Mip {
+                return Err(Error::parameter(
+                    quality.parameter(),
+                    "colour errors and quality targets are for mode=\"composite\"; use tolerances in MIP mode",
+                ));
+            }
+        }
+        let frame = self.install(|| self.render_frame(t, quality))?;
         if let Some(prefetcher) = &self.prefetcher {
             let steps = [t + 1, t.wrapping_sub(1)].into_iter().filter(|&s| s < self.tree.steps).collect();
             let p = &self.prepared;
+            // Read ahead what the data metric selects; for colour errors and targets, what an
+            // exact frame needs.
+            let (spatial_tol, temporal_tol) = match quality {
+                Quality::Tolerances { spatial, temporal, colour: false } => (spatial, temporal),
+                _ => (0.0, 0.0),
+            };
             prefetcher.request(PrefetchJob {
                 steps,
                 spatial_tol,
@@ -237,6 +277,62 @@ impl Renderer {
             });
         }
         Ok(frame)
+    }
+
+    /// The items of the frame at step `t` for `quality`, with what the prediction knows.
+    fn choose(&self, t: usize, quality: Quality) -> Result<Chosen> {
+        let p = &self.prepared;
+        let tree = &self.tree;
+        let exact = !quality.approximate();
+        let predictable = tree.summary.is_some() && self.settings.mode == Mode::Composite;
+        if !predictable || (exact && !quality.colour()) {
+            let (ts, tt) = match quality {
+                Quality::Tolerances { spatial, temporal, .. } => (spatial, temporal),
+                _ => (0.0, 0.0),
+            };
+            let predicted = if exact { f64::INFINITY } else { f64::NAN };
+            return Ok(Chosen {
+                items: tree.select(t, ts, tt, p.view.order())?,
+                predicted,
+                planned_ms: f64::NAN,
+                footprints: None,
+            });
+        }
+        let s = &self.settings;
+        let errors = self.quality.errors(p.key, || colour_errors(tree, &s.transfer, s.step, quality.parameter()))?;
+        let l = tree.grid.voxel_length();
+        let unit = s.transfer.unit.unwrap_or(l);
+        let fp = footprints(tree, &s.camera, &p.view, unit, p.dt as f64);
+        let seen = seen(tree, &s.camera, &p.view, errors.table(), t, p.dt as f64 / unit, unit);
+        let step = StepErrors::new(&errors, t, Some(&seen));
+        let pixels = p.view.width * p.view.height;
+        let order = p.view.order();
+        let (items, error, planned_ms) = match quality {
+            Quality::Tolerances { spatial, temporal, colour } => {
+                let items = if colour {
+                    tree.select_by(t, spatial, temporal, order, &*errors)?
+                } else {
+                    tree.select(t, spatial, temporal, order)?
+                };
+                let error = plan::frame_error(&step, &items, &fp);
+                (items, error, f64::NAN)
+            }
+            Quality::Psnr(db) if db.is_infinite() => (tree.select(t, 0.0, 0.0, order)?, 0.0, f64::NAN),
+            Quality::Psnr(_) | Quality::Ms(_) => {
+                let measured = *self.quality.measured.lock().unwrap_or_else(|e| e.into_inner());
+                let threads = self.threads() as f64;
+                let target = match quality {
+                    Quality::Psnr(db) => Target::Error(plan::error_budget(db, pixels)),
+                    Quality::Ms(ms) => Target::Cost((ms - measured.overhead_ms).max(0.0) * threads),
+                    Quality::Tolerances { .. } => unreachable!("handled above"),
+                };
+                let cache = self.lock_cache();
+                let state = CacheState { renderer: self, cache: &cache };
+                let chosen = plan::plan(&step, order, &fp, &measured.costs, &state, target);
+                (chosen.items, chosen.error, measured.overhead_ms + chosen.cost / threads)
+            }
+        };
+        Ok(Chosen { items, predicted: plan::psnr(error, pixels), planned_ms, footprints: Some(fp) })
     }
 
     /// The reference renderer's frame at step `t`.
@@ -261,19 +357,25 @@ impl Renderer {
                 Mode::Mip => mip_image(r.pixels, &p.classifier),
             };
             let ms = start.elapsed().as_secs_f64() * 1e3;
-            let stats = FrameStats { ms, render_ms: ms, samples: r.samples, ..Default::default() };
+            let stats = FrameStats {
+                ms,
+                render_ms: ms,
+                samples: r.samples,
+                predicted_psnr: f64::INFINITY,
+                planned_ms: f64::NAN,
+                ..Default::default()
+            };
             Ok(Frame { width: p.view.width, height: p.view.height, image, stats })
         })
     }
 
-    fn render_frame(&self, t: usize, ts: f64, tt: f64) -> Result<Frame> {
+    fn render_frame(&self, t: usize, quality: Quality) -> Result<Frame> {
         let start = Instant::now();
         let p = &self.prepared;
-        let tree = &self.tree;
-        let items = tree.select(t, ts, tt, p.view.order())?;
+        let Chosen { items, predicted, planned_ms, footprints } = self.choose(t, quality)?;
         let traverse_ms = ms_since(start);
 
-        let mut stats = FrameStats { traverse_ms, ..Default::default() };
+        let mut stats = FrameStats { traverse_ms, predicted_psnr: predicted, planned_ms, ..Default::default() };
         let selected = items.len();
         let mip = self.settings.mode == Mode::Mip;
         let visible: Vec<Item> = items.into_iter().filter(|item| !self.skipped(item, mip)).collect();
@@ -292,7 +394,7 @@ impl Renderer {
         // of their items so that a frame would cost what changed, did not pay: over the shock
         // at temporal tolerance 0.01 a step changes items all over the tree, so most subtrees
         // were composited again, and the extra passes cost more than they saved.)
-        let reusing = ts > 0.0 || tt > 0.0;
+        let reusing = quality.approximate();
         let frame_key = CacheKey::Frame { settings: p.key, items: hash_keys(&keys) };
         if reusing {
             let kept = self.lock_cache().get(&frame_key);
@@ -314,13 +416,18 @@ impl Renderer {
         stats.images_reused = images.iter().filter(|i| i.is_some()).count() as u64;
         let missing: Vec<usize> = (0..visible.len()).filter(|&i| images[i].is_none()).collect();
         let counters = Counters::default();
-        let rendered: Vec<Arc<Cached>> = missing
+        let rendered: Vec<(Arc<Cached>, f64)> = missing
             .par_iter()
-            .map(|&i| self.render_item(&visible[i], &counters).map(|img| Arc::new(Cached::Image(img))))
+            .map(|&i| {
+                let began = Instant::now();
+                let image = self.render_item(&visible[i], &counters)?;
+                Ok((Arc::new(Cached::Image(image)), ms_since(began)))
+            })
             .collect::<Result<_>>()?;
+        let item_ms: Vec<f64> = rendered.iter().map(|r| r.1).collect();
         {
             let mut cache = self.lock_cache();
-            for (&i, image) in missing.iter().zip(rendered) {
+            for (&i, (image, _)) in missing.iter().zip(rendered) {
                 cache.insert(keys[i], image.clone());
                 images[i] = Some(image);
             }
@@ -353,7 +460,42 @@ impl Renderer {
         stats.cache_bytes = self.lock_cache().used() as u64;
         stats.composite_ms = ms_since(composite_start);
         stats.ms = ms_since(start);
+        if let Some(fp) = &footprints {
+            self.learn(&stats, &visible, &missing, &item_ms, fp);
+        }
         Ok(Frame { width: p.view.width, height: p.view.height, image, stats })
+    }
+
+    /// Updates the measured costs from a frame: the render time over the items rendered (split
+    /// between DATA and MEAN by their own times), brick reads, compositing, the rest.
+    fn learn(&self, stats: &FrameStats, visible: &[Item], missing: &[usize], item_ms: &[f64], fp: &[Footprint]) {
+        let threads = self.threads() as f64;
+        let mut w = Work::default();
+        let (mut data, mut mean) = (0.0, 0.0);
+        for (&i, &ms) in missing.iter().zip(item_ms) {
+            let f = &fp[visible[i].node as usize];
+            match visible[i].kind {
+                Kind::Data => {
+                    data += ms;
+                    w.data_samples += f.samples;
+                }
+                Kind::Mean => {
+                    mean += ms;
+                    w.mean_pixels += f.rect;
+                }
+            }
+        }
+        let work = (stats.render_ms * threads - stats.stall_ms).max(0.0);
+        if data + mean > 0.0 {
+            w.data_ms = work * data / (data + mean);
+            w.mean_ms = work * mean / (data + mean);
+        }
+        w.bricks = stats.bricks_loaded as f64;
+        w.brick_ms = stats.stall_ms;
+        w.composite_ms = stats.composite_ms * threads;
+        w.composite_pixels = visible.iter().map(|i| fp[i.node as usize].rect).sum();
+        w.overhead_ms = (stats.ms - stats.render_ms - stats.composite_ms).max(0.0);
+        self.quality.measured.lock().unwrap_or_else(|e| e.into_inner()).learn(&w);
     }
 
     fn image_key(&self, item: &Item) -> CacheKey {
@@ -522,6 +664,35 @@ impl Renderer {
             }
         }
         Ok(image)
+    }
+}
+
+/// The items a frame draws and what its prediction says.
+struct Chosen {
+    items: Vec<Item>,
+    predicted: f64,
+    planned_ms: f64,
+    /// The nodes' footprints, when the frame's error was predicted.
+    footprints: Option<Vec<Footprint>>,
+}
+
+/// What the renderer's cache holds, as the planning of a target sees it.
+struct CacheState<'a> {
+    renderer: &'a Renderer,
+    cache: &'a ByteLru<CacheKey, Cached>,
+}
+
+impl Cache for CacheState<'_> {
+    fn has_image(&self, item: &Item) -> bool {
+        self.cache.contains(&self.renderer.image_key(item))
+    }
+
+    fn has_brick(&self, leaf: usize, step: usize) -> bool {
+        self.cache.contains(&CacheKey::Brick { leaf: leaf as u32, step: step as u32 })
+    }
+
+    fn skipped(&self, item: &Item) -> bool {
+        self.renderer.skipped(item, false)
     }
 }
 

@@ -109,7 +109,7 @@ macro_rules! little_endian {
         }
     )*};
 }
-little_endian!(f32, f64, i64, u64, u16, u32);
+little_endian!(f32, f64, i64, u64, u16, u32, u8);
 
 /// The little-endian bytes of `values`.
 pub(super) fn to_le_bytes<T: LittleEndian>(values: &[T]) -> Vec<u8> {

@@ -6,7 +6,7 @@
 //! - `summary_place`: uint32 `[leaves, 2T - 1]`, level << 24 | first cell of each (leaf, span);
 //! - `summary_counts`: uint16 `[leaves, 2T - 1, K + 1]`;
 //! - `summary_deviation`: uint16 `[leaves, max(T - 1, 1), K + 1, 2]`;
-//! - `summary_lines`: uint16 `[leaves, 2T - 1, 3]`.
+//! - `summary_lines`: uint8 `[leaves, 2T - 1, 6]`.
 
 use std::path::Path;
 use std::sync::Arc;
@@ -18,7 +18,7 @@ use zarrs::filesystem::FilesystemStore;
 use super::{check_array, codec, read_json, read_table, table_builder, write_table, Table, TableElement};
 use super::{MAX_ARRAY_METADATA, TABLES};
 use crate::error::{Error, Result};
-use crate::tsp::summary::{inner_spans, Lattice, Place, Summary, LEVELS};
+use crate::tsp::summary::{inner_spans, Lattice, Place, Summary, LEVELS, LINES};
 use crate::tsp::{SpanStats, TimeTree};
 
 /// The format version that added the summaries.
@@ -27,14 +27,20 @@ pub const SINCE_VERSION: u64 = 2;
 const PLACE: Table = Table { name: "summary_place", dims: &["leaf", "span"] };
 const COUNTS: Table = Table { name: "summary_counts", dims: &["leaf", "span", "bin"] };
 const DEVIATION: Table = Table { name: "summary_deviation", dims: &["leaf", "inner_span", "bin", "field"] };
-const LINES: Table = Table { name: "summary_lines", dims: &["leaf", "span", "axis"] };
+const LINES_TABLE: Table = Table { name: "summary_lines", dims: &["leaf", "span", "ratio"] };
 /// The summary tables, in the order `open` checks them.
-pub(super) const SUMMARY_TABLES: [&Table; 4] = [&PLACE, &COUNTS, &DEVIATION, &LINES];
+pub(super) const SUMMARY_TABLES: [&Table; 4] = [&PLACE, &COUNTS, &DEVIATION, &LINES_TABLE];
 
 impl TableElement for u16 {
     const FILL: u16 = 0;
     fn data_type() -> zarrs::array::DataType {
         data_type::uint16()
+    }
+}
+impl TableElement for u8 {
+    const FILL: u8 = 0;
+    fn data_type() -> zarrs::array::DataType {
+        data_type::uint8()
     }
 }
 impl TableElement for u32 {
@@ -47,7 +53,7 @@ impl TableElement for u32 {
 fn shapes(summary_bins: usize, leaves: usize, time: &TimeTree) -> [Vec<u64>; 4] {
     let (spans, rows, w) = (time.len() as u64, inner_spans(time).1 as u64, summary_bins as u64 + 1);
     let leaves = leaves as u64;
-    [vec![leaves, spans], vec![leaves, spans, w], vec![leaves, rows, w, 2], vec![leaves, spans, 3]]
+    [vec![leaves, spans], vec![leaves, spans, w], vec![leaves, rows, w, 2], vec![leaves, spans, LINES as u64]]
 }
 
 /// Writes the summary tables; adds their content hashes to `hashes`.
@@ -63,7 +69,7 @@ pub(super) fn write(
     put(&PLACE, write_table(path, fs, &PLACE, place, summary.place.clone())?);
     put(&COUNTS, write_table(path, fs, &COUNTS, counts, summary.counts.clone())?);
     put(&DEVIATION, write_table(path, fs, &DEVIATION, deviation, summary.deviation.clone())?);
-    put(&LINES, write_table(path, fs, &LINES, lines, summary.lines.clone())?);
+    put(&LINES_TABLE, write_table(path, fs, &LINES_TABLE, lines, summary.lines.clone())?);
     Ok(())
 }
 
@@ -102,17 +108,17 @@ pub(super) fn read(
     };
     for (table, shape) in SUMMARY_TABLES.iter().zip(&shapes) {
         let found = read_json(path, &format!("{}/zarr.json", table.name), MAX_ARRAY_METADATA)?;
-        let builder = if table.name == PLACE.name {
-            table_builder::<u32>(table, shape)
-        } else {
-            table_builder::<u16>(table, shape)
+        let builder = match table.name {
+            "summary_place" => table_builder::<u32>(table, shape),
+            "summary_lines" => table_builder::<u8>(table, shape),
+            _ => table_builder::<u16>(table, shape),
         };
         check_array(path, table.name, &found, &builder)?;
     }
     let place: Vec<u32> = read_table(path, &PLACE, &shapes[0], hash(&PLACE)?)?;
     let counts: Vec<u16> = read_table(path, &COUNTS, &shapes[1], hash(&COUNTS)?)?;
     let deviation: Vec<u16> = read_table(path, &DEVIATION, &shapes[2], hash(&DEVIATION)?)?;
-    let lines: Vec<u16> = read_table(path, &LINES, &shapes[3], hash(&LINES)?)?;
+    let lines: Vec<u8> = read_table(path, &LINES_TABLE, &shapes[3], hash(&LINES_TABLE)?)?;
     // Every place must be the one the (leaf, span)'s range gives: the bins then index within
     // the lattice, and a table that disagrees with the statistics is named.
     let lattice = Lattice::new(value_range);

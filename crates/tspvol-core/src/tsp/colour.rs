@@ -140,6 +140,8 @@ pub struct ColourErrors {
     table: ColourTable,
     /// Leaves under each node (leaf indices) with their voxel counts.
     leaves_under: Vec<LeavesUnder>,
+    /// Per leaf, the leaf across its +x, +y and +z faces (`u32::MAX` at the grid's edge).
+    neighbours: Vec<[u32; 3]>,
     spatial: Vec<OnceLock<Squares>>,
     temporal: Vec<OnceLock<Squares>>,
 }
@@ -163,10 +165,26 @@ impl ColourErrors {
             }
         }
         let pairs = nodes.len() * tree.time.len();
+        let at: std::collections::HashMap<[usize; 3], u32> =
+            tree.octree.leaves.iter().enumerate().map(|(l, &n)| (nodes[n as usize].lo, l as u32)).collect();
+        let neighbours = tree
+            .octree
+            .leaves
+            .iter()
+            .map(|&n| {
+                let node = &nodes[n as usize];
+                std::array::from_fn(|a| {
+                    let mut lo = node.lo;
+                    lo[a] = node.hi[a];
+                    at.get(&lo).copied().unwrap_or(u32::MAX)
+                })
+            })
+            .collect();
         Ok(ColourErrors {
             tree,
             table,
             leaves_under,
+            neighbours,
             spatial: (0..pairs).map(|_| OnceLock::new()).collect(),
             temporal: (0..pairs).map(|_| OnceLock::new()).collect(),
         })
@@ -196,7 +214,8 @@ impl ColourErrors {
         let spans = tree.time.len();
         let st = tree.stat(tree.octree.leaves[leaf] as usize, span);
         let counts = summary.counts(leaf, span, spans);
-        let mut out = LeafBins { bins: Vec::new(), missing: counts[summary.bins] as f64 / FULL as f64 };
+        let missing = counts[summary.bins] as f64 / FULL as f64;
+        let mut out = LeafBins { bins: Vec::new(), missing, lines: summary.lines(leaf, span, spans) };
         if st.is_empty() {
             return out;
         }
@@ -212,10 +231,12 @@ impl ColourErrors {
         out
     }
 
-    /// Mean over the values of (leaf, span) of the squared difference between their colour and
-    /// the constant colour `q`, per channel.
+    /// The spatial colour error of drawing (leaf, span) as the constant colour `q`, per
+    /// channel, seen along no axis in particular (the mean of the three axes' line ratios).
     pub fn leaf_mean_squares(&self, leaf: usize, span: usize, q: Rgba) -> Squares {
-        self.leaf_bins(leaf, span).squares_against(q)
+        let bins = self.leaf_bins(leaf, span);
+        let lines = bins.lines.iter().sum::<f64>() / 3.0;
+        bins.squares_against(q, lines)
     }
 
     /// The spatial colour error of drawing `node` as the constant `value` where the exact image
@@ -242,8 +263,37 @@ impl ColourErrors {
         })
     }
 
-    /// The temporal colour error of (leaf, span): what reusing an image of one step of the span
-    /// at another does, per channel (zero for a time leaf).
+    /// What reusing an image of one step of (leaf, span) at another does to the image, per
+    /// channel: its temporal error, and what its brick reads of its neighbours (samples within a
+    /// voxel of a high face, +x, +y or +z, interpolate the neighbour's voxels there with weight
+    /// u, so a reused image also shows u times how those changed), counted as the neighbour's
+    /// temporal error over that slab's share of the box (one voxel over the extent) times the
+    /// mean of u^2, 1/3.
+    pub fn leaf_reuse(&self, leaf: usize, span: usize) -> Squares {
+        let mut acc = self.leaf_temporal(leaf, span);
+        for (a, &n) in self.neighbours[leaf].iter().enumerate() {
+            if n != u32::MAX {
+                add_scaled(&mut acc, self.slab_share(leaf, a), self.leaf_temporal(n as usize, span));
+            }
+        }
+        acc
+    }
+
+    /// The leaves across the +x, +y and +z faces of `leaf` (`u32::MAX` at the grid's edge).
+    pub fn neighbours(&self, leaf: usize) -> [u32; 3] {
+        self.neighbours[leaf]
+    }
+
+    /// The weight of what `leaf`'s samples read of its neighbour across the high face along
+    /// `axis`: the slab of one voxel there over the leaf's extent, times the mean square of the
+    /// interpolation weight across it (1/3).
+    pub fn slab_share(&self, leaf: usize, axis: usize) -> f64 {
+        let node = &self.tree.octree.nodes[self.tree.octree.leaves[leaf] as usize];
+        1.0 / (3.0 * (node.hi[axis] - node.lo[axis]) as f64)
+    }
+
+    /// The temporal colour error of (leaf, span), over its own voxels: what reusing their
+    /// colours at one step of the span at another does, per channel (zero for a time leaf).
     pub fn leaf_temporal(&self, leaf: usize, span: usize) -> Squares {
         let tree = &self.tree;
         let summary = self.summary();
@@ -264,7 +314,7 @@ impl ColourErrors {
             let d = deviation_of(dev, width);
             let [a, b] = place.interval(&summary.lattice, k);
             let (a, b) = (a.max(st.min), b.min(st.max).max(a.max(st.min)));
-            // Windows of half-width d (or wide enough to tile the bin) at evenly spaced points.
+            // Windows of half-width r (or wide enough to tile the bin) at evenly spaced points.
             let h = d.max((b - a) / (2 * WINDOWS) as f64);
             let mut bin = [0.0; 4];
             for i in 0..WINDOWS {
@@ -317,26 +367,42 @@ pub fn check_summaries(tree: &Tree, parameter: &'static str) -> Result<()> {
 }
 
 /// The value bins of one (leaf, span) under a transfer function: each bin's fraction of the
-/// values and the extremes of their colour, and the fraction of missing values.
+/// values and the extremes of their colour, the fraction of missing values, and the line
+/// ratios of the summary (the share of the variance a ray along x, y or z keeps).
 pub struct LeafBins {
     pub bins: Vec<(f64, Rgba, Rgba)>,
     pub missing: f64,
+    pub lines: [f64; 3],
 }
 
 impl LeafBins {
-    /// Per channel, the mean over the values of the squared difference between their colour
-    /// and the constant colour `q` (a bin counts its largest difference; a missing value, which
-    /// the exact image leaves transparent, counts `q` itself).
-    pub fn squares_against(&self, q: Rgba) -> Squares {
-        let mut acc = [0.0; 4];
-        for &(f, lo, hi) in &self.bins {
-            let d: [f64; 4] = std::array::from_fn(|c| (hi[c] - q[c]).max(q[c] - lo[c]).max(0.0) as f64);
-            add_scaled(&mut acc, f, d.map(|x| x * x));
+    /// Per channel, the mean squared difference between what a ray sees of these values'
+    /// colour and the constant colour `q`: the squared bias of their mean colour against q, and
+    /// their colours' variance scaled by `lines` (what averaging along the ray keeps of it;
+    /// 1 when each ray sees one value). A bin stands for the middle of its colour interval,
+    /// with the interval's half-width as spread; a missing value, which the exact image leaves
+    /// transparent, has colour 0.
+    pub fn squares_against(&self, q: Rgba, lines: f64) -> Squares {
+        let total: f64 = self.bins.iter().map(|b| b.0).sum::<f64>() + self.missing;
+        if !(total > 0.0) {
+            return [0.0; 4];
         }
-        if self.missing > 0.0 {
-            add_scaled(&mut acc, self.missing, q.map(|x| (x as f64) * (x as f64)));
+        let mut out = [0.0; 4];
+        for (c, o) in out.iter_mut().enumerate() {
+            let mean = self.bins.iter().map(|&(f, lo, hi)| f * 0.5 * (lo[c] + hi[c]) as f64).sum::<f64>() / total;
+            let spread = self
+                .bins
+                .iter()
+                .map(|&(f, lo, hi)| {
+                    let (mid, half) = (0.5 * (lo[c] + hi[c]) as f64, 0.5 * (hi[c] - lo[c]) as f64);
+                    f * ((mid - mean).powi(2) + half * half)
+                })
+                .sum::<f64>()
+                + self.missing * mean * mean;
+            let bias = mean - q[c] as f64;
+            *o = bias * bias + lines.clamp(0.0, 1.0) * spread / total;
         }
-        acc
+        out
     }
 }
 
@@ -434,38 +500,47 @@ mod tests {
     }
 
     #[test]
-    fn colour_errors_hold_the_voxels_own_differences() {
+    fn colour_errors_follow_the_voxels_own_differences() {
         let (tree, s) = tree([13, 11, 9], 5, |t, x, y, z| {
             ((x * 3 + y * 5 + z) as f32 * 0.21).sin() + 0.3 * ((t * (x + 1)) as f32 * 0.4).cos()
         });
         let [lo, hi] = tree.value_range;
         // A colour linear in the value over the whole range, and a steep ramp in its middle.
         let mid = 0.5 * (lo + hi);
-        for points in [vec![[lo, 0.0], [hi, 1.0]], vec![[mid, 0.0], [mid + 0.05, 0.8]]] {
+        for (steep, points) in [(false, vec![[lo, 0.0], [hi, 1.0]]), (true, vec![[mid, 0.0], [mid + 0.05, 0.8]])] {
             let breaks: Vec<f32> = points.iter().map(|p| p[0]).collect();
             let f = ramp(points);
             let errors =
                 ColourErrors::new(tree.clone(), ColourTable::new(f.clone(), tree.value_range, &breaks)).unwrap();
+            let (mut got_sum, mut want_sum, mut rays_sum, mut lines_sum) = (0.0, 0.0, 0.0, 0.0);
             for leaf in 0..tree.octree.leaves.len() {
                 let id = tree.octree.leaves[leaf] as usize;
+                let node = &tree.octree.nodes[id];
+                let nx = node.hi[0] - node.lo[0];
                 for span in 0..tree.time.len() {
                     let values = voxels(&tree, &s, leaf, span);
                     let q = f(tree.stat(id, span).mean as f32);
+                    let bins = errors.leaf_bins(leaf, span);
+                    // Each ray sees one value: the mean squared difference over the voxels.
+                    let got = bins.squares_against(q, 1.0)[3];
                     let flat: Vec<f32> = values.iter().flatten().copied().collect();
-                    let got = errors.spatial(id, span);
-                    for c in 0..4 {
-                        let want =
-                            flat.iter().map(|&v| ((f(v)[c] - q[c]) as f64).powi(2)).sum::<f64>() / flat.len() as f64;
-                        assert!(
-                            got[c] >= want * (1.0 - 1e-5),
-                            "leaf {leaf} span {span} channel {c}: {} < {want}",
-                            got[c]
-                        );
-                    }
+                    let want = flat.iter().map(|&v| ((f(v)[3] - q[3]) as f64).powi(2)).sum::<f64>() / flat.len() as f64;
+                    assert!(got >= 0.5 * want && got <= 2.0 * want + 1e-6, "leaf {leaf} span {span}: {got} vs {want}");
+                    got_sum += got;
+                    want_sum += want;
+                    // Rays along x see the mean colour of each line of voxels along x.
+                    let rays: Vec<f64> = values
+                        .iter()
+                        .flat_map(|step| {
+                            step.chunks(nx).map(|line| line.iter().map(|&v| f(v)[3] as f64).sum::<f64>() / nx as f64)
+                        })
+                        .collect();
+                    rays_sum += rays.iter().map(|m| (m - q[3] as f64).powi(2)).sum::<f64>() / rays.len() as f64;
+                    lines_sum += bins.squares_against(q, bins.lines[0])[3];
                     // Reusing one step's colours at another: the mean squared difference over
                     // every pair of steps, for the colour linear in the value.
-                    if breaks[0] == lo && values.len() > 1 {
-                        let got = errors.temporal(id, span);
+                    if !steep && values.len() > 1 {
+                        let got = errors.leaf_temporal(leaf, span);
                         let (mut sum, mut pairs) = (0.0, 0.0);
                         for a in 0..values.len() {
                             for b in 0..values.len() {
@@ -478,6 +553,12 @@ mod tests {
                         assert!(got[3] >= sum / pairs, "leaf {leaf} span {span}: {} < {}", got[3], sum / pairs);
                     }
                 }
+            }
+            assert!((got_sum / want_sum - 1.0).abs() < 0.2, "steep {steep}: {got_sum} vs {want_sum}");
+            if !steep {
+                // For a colour linear in the value, averaging along lines is what the ratios say.
+                assert!((lines_sum / rays_sum - 1.0).abs() < 0.2, "{lines_sum} vs {rays_sum}");
+                assert!(lines_sum < 0.8 * got_sum, "the rays average the data out");
             }
         }
     }

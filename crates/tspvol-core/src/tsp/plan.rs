@@ -84,6 +84,16 @@ pub fn error_budget(db: f64, pixels: usize) -> f64 {
     3.0 * pixels as f64 * 10f64.powf(-db / 10.0)
 }
 
+/// What the view adds to the colour errors of a step: how much of each brick's variance a ray
+/// keeps (the summary's line ratios along x, y and z weighted by the squared components of the
+/// view direction in voxel space), and per leaf the square of the transmittance in front of
+/// it (1: nothing in front).
+#[derive(Clone, Debug, Default)]
+pub struct Seen {
+    pub axes: [f64; 3],
+    pub attenuation: Vec<f64>,
+}
+
 /// The colour errors of one step: its path through the time tree and every leaf's value bins
 /// at the step, for the errors of items drawn at it.
 pub struct StepErrors<'a> {
@@ -92,34 +102,72 @@ pub struct StepErrors<'a> {
     /// Spans containing t, from the root span to `[t, t]`.
     pub path: Vec<usize>,
     bins: Vec<LeafBins>,
+    /// Per leaf: the line ratio its rays keep and its attenuation.
+    lines: Vec<f64>,
+    attenuation: Vec<f64>,
+    /// The weights of the axes' line ratios.
+    axes: [f64; 3],
 }
 
 impl<'a> StepErrors<'a> {
-    pub fn new(errors: &'a ColourErrors, t: usize) -> StepErrors<'a> {
+    /// The step's errors as `seen` (None: along no axis in particular, nothing in front).
+    pub fn new(errors: &'a ColourErrors, t: usize, seen: Option<&Seen>) -> StepErrors<'a> {
         let tree = errors.tree();
         let mut path = vec![0];
         while !tree.time.span(*path.last().expect("the root span")).is_leaf() {
             path.push(tree.time.child_containing(*path.last().expect("a span"), t));
         }
         let leaf_span = *path.last().expect("a leaf span");
-        let bins = (0..tree.octree.leaves.len()).into_par_iter().map(|l| errors.leaf_bins(l, leaf_span)).collect();
-        StepErrors { errors, t, path, bins }
+        let leaves = tree.octree.leaves.len();
+        let bins: Vec<LeafBins> = (0..leaves).into_par_iter().map(|l| errors.leaf_bins(l, leaf_span)).collect();
+        let axes = seen.map_or([1.0 / 3.0; 3], |s| {
+            let total: f64 = s.axes.iter().sum();
+            if total > 0.0 {
+                s.axes.map(|a| a / total)
+            } else {
+                [1.0 / 3.0; 3]
+            }
+        });
+        let lines = bins.iter().map(|b| (0..3).map(|a| axes[a] * b.lines[a]).sum()).collect();
+        let attenuation = match seen {
+            Some(s) if s.attenuation.len() == leaves => s.attenuation.clone(),
+            _ => vec![1.0; leaves],
+        };
+        StepErrors { errors, t, path, bins, lines, attenuation, axes }
     }
 
     fn tree(&self) -> &Tree {
         self.errors.tree()
     }
 
-    /// Drawing `node` as the constant `value` where the exact image has step t's voxels.
+    /// Drawing `node` as the constant `value` where the exact image has step t's voxels: over
+    /// its leaves, and over the slabs by its high faces where its samples interpolate the
+    /// neighbours' voxels (`ColourErrors::slab_share`).
     pub fn mean_squares(&self, node: usize, value: f64) -> Squares {
         let q = self.errors.table().at(value as f32);
         let under = self.errors.leaves_under(node);
+        let nodes = &self.tree().octree.nodes;
+        let (lo, hi) = (nodes[node].lo, nodes[node].hi);
         let total: f64 = under.iter().map(|&(_, w)| w).sum();
         let mut acc = [0.0; 4];
         for &(leaf, w) in under {
-            let e = self.bins[leaf as usize].squares_against(q);
+            let l = leaf as usize;
+            let mut e = self.bins[l].squares_against(q, self.lines[l]);
+            for (a, &n) in self.errors.neighbours(l).iter().enumerate() {
+                let inside = |n: u32| {
+                    let b = &nodes[self.tree().octree.leaves[n as usize] as usize];
+                    (0..3).all(|i| b.lo[i] >= lo[i] && b.hi[i] <= hi[i])
+                };
+                if n != u32::MAX && !inside(n) {
+                    let share = self.errors.slab_share(l, a);
+                    let side = self.bins[n as usize].squares_against(q, self.lines[n as usize]);
+                    for c in 0..4 {
+                        e[c] += share * side[c];
+                    }
+                }
+            }
             for c in 0..4 {
-                acc[c] += w / total * e[c];
+                acc[c] += w / total * self.attenuation[l] * e[c];
             }
         }
         acc
@@ -149,7 +197,16 @@ impl<'a> StepErrors<'a> {
             Kind::Data if item.a as usize == self.t => [0.0; 4],
             Kind::Data => {
                 let leaf = tree.octree.nodes[node].leaf as usize;
-                self.errors.leaf_temporal(leaf, self.reuse_span(item.a))
+                let span = self.reuse_span(item.a);
+                let summary = tree.summary.as_ref().expect("colour errors have summaries");
+                let change = summary.change_lines(leaf, span, tree.time.len());
+                let kept: f64 = (0..3).map(|a| self.axes[a] * change[a]).sum();
+                // A change that grows over the span shows most at its end: the difference at t over
+                // the span's RMS difference for a steady drift, at least 1.
+                let n = tree.time.span(span).steps() as f64;
+                let offset = ((n - 1.0) * (2.0 * n - 1.0) / 6.0).sqrt();
+                let late = if offset > 0.0 { ((self.t as f64 - item.a as f64) / offset).max(1.0) } else { 1.0 };
+                self.errors.leaf_reuse(leaf, span).map(|e| e * self.attenuation[leaf] * kept * late * late)
             }
         }
     }
@@ -166,16 +223,20 @@ pub struct Plan {
 }
 
 /// Every way of drawing `node` at the step, with its choice: Pareto-optimal ones only (no other
-/// is both cheaper and better).
+/// is both cheaper and better). With `amortize`, an image rendered now costs its share of the
+/// steps from t on that it can serve (an animation played forward reuses it over its span).
 fn node_choices(
     step: &StepErrors,
     node: usize,
     fp: &Footprint,
     costs: &Costs,
     cache: &dyn Cache,
+    amortize: bool,
 ) -> Vec<(Choice, Item)> {
     let tree = step.tree();
     let composite = costs.composite_pixel * fp.rect;
+    let t = step.t as f64;
+    let share = |b: u32| if amortize { 1.0 / (b as f64 - t + 1.0) } else { 1.0 };
     let mut all: Vec<(Choice, Item)> = Vec::new();
     for &s in &step.path {
         let item = tree.item(node, s, Kind::Mean);
@@ -190,7 +251,7 @@ fn node_choices(
         } else if cache.has_image(&item) {
             composite
         } else {
-            (costs.mean_pixel + costs.composite_pixel) * fp.rect
+            costs.mean_pixel * fp.rect * share(item.b) + composite
         };
         all.push((Choice { error, cost }, item));
     }
@@ -204,7 +265,9 @@ fn node_choices(
             composite
         } else {
             let brick = if cache.has_brick(leaf, step.t) { 0.0 } else { costs.brick };
-            costs.sample * fp.samples + composite + brick
+            // The widest span that starts at t: how long the exact image can be reused.
+            let serves = step.path.iter().map(|&s| tree.time.span(s)).find(|s| s.a as usize == step.t);
+            (costs.sample * fp.samples + brick) * share(serves.map_or(exact.b, |s| s.b)) + composite
         };
         all.push((Choice { error: 0.0, cost }, exact));
         // Images of earlier steps, reused: only cached ones (one rendered now would cost what
@@ -243,8 +306,11 @@ pub fn plan(
 ) -> Plan {
     let tree = step.tree();
     let nodes = tree.octree.nodes.len();
+    // For an error target the cost of an image rendered now is shared among the steps it can
+    // serve; a cost target counts what the frame itself costs.
+    let amortize = matches!(target, Target::Error(_));
     let options: Vec<Vec<(Choice, Item)>> =
-        (0..nodes).into_par_iter().map(|n| node_choices(step, n, &footprints[n], costs, cache)).collect();
+        (0..nodes).into_par_iter().map(|n| node_choices(step, n, &footprints[n], costs, cache, amortize)).collect();
     let children = (0..nodes)
         .map(|n| {
             let mut out = [0usize; 8];
@@ -285,7 +351,7 @@ mod tests {
         }
     }
 
-    /// x < 8 in [0, 1], hidden by the transfer function; x >= 8 in [2, 3], visible.
+    /// x < 16 in [0, 1], hidden by the transfer function; x >= 16 in [2, 3], visible.
     fn setup() -> (Arc<Tree>, ColourErrors, Vec<Footprint>) {
         let dims = [19, 9, 10];
         let mut data = Vec::new();
@@ -294,7 +360,7 @@ mod tests {
                 for y in 0..dims[1] {
                     for x in 0..dims[0] {
                         let v = 0.5 + 0.5 * ((x * 7 + y * 3 + z * 5 + t * 11) as f32 * 0.37).sin();
-                        data.push(if x < 8 { v } else { v + 2.0 });
+                        data.push(if x < 16 { v } else { v + 2.0 });
                     }
                 }
             }
@@ -329,32 +395,42 @@ mod tests {
     #[test]
     fn the_exact_frame_at_no_error_and_the_hidden_region_as_one_mean_at_any() {
         let (tree, errors, fp) = setup();
-        let step = StepErrors::new(&errors, 3);
+        let step = StepErrors::new(&errors, 3, None);
         let exact = plan(&step, ViewOrder::Ids, &fp, &COSTS, &Nothing, Target::Error(0.0));
         assert!(exact.met && exact.error == 0.0);
         let mut want: Vec<u32> = tree.octree.leaves.clone();
         let mut got: Vec<u32> = exact.items.iter().filter(|i| i.kind == Kind::Data).map(|i| i.node).collect();
         want.sort();
         got.sort();
-        // The hidden leaves have MEAN items of no error that cost less than their data.
+        // The hidden leaves have MEAN items of no error that cost less than their data, but
+        // for those whose samples by their +x face read the visible values beyond it.
         let hidden: Vec<u32> = want.iter().copied().filter(|&l| tree.octree.nodes[l as usize].hi[0] <= 8).collect();
         assert!(!hidden.is_empty());
         assert_eq!(got, want.iter().copied().filter(|l| !hidden.contains(l)).collect::<Vec<_>>());
         assert_eq!(frame_error(&step, &exact.items, &fp), 0.0);
-        // Anything goes: the root as one MEAN item, the cheapest frame (over the step itself:
-        // nothing is cached, so every span's MEAN costs the same and the step's errs least).
+        // Anything goes: the root as one MEAN item, the cheapest frame: over the span that
+        // serves the most steps from 3 on, [0, 5] (its cost shared among 3, 4 and 5).
         let coarse = plan(&step, ViewOrder::Ids, &fp, &COSTS, &Nothing, Target::Error(f64::INFINITY));
         assert_eq!(coarse.items.len(), 1);
-        assert_eq!((coarse.items[0].node, coarse.items[0].kind, coarse.items[0].a), (0, Kind::Mean, 3));
+        assert_eq!(
+            (coarse.items[0].node, coarse.items[0].kind, coarse.items[0].a, coarse.items[0].b),
+            (0, Kind::Mean, 0, 5)
+        );
+        // For a time budget the frame's own cost counts: every span's MEAN costs the same, and
+        // the one that errs least at step 3 is taken.
+        let quick = plan(&step, ViewOrder::Ids, &fp, &COSTS, &Nothing, Target::Cost(0.0));
+        assert!(!quick.met && quick.items.len() == 1 && quick.items[0].node == 0);
+        assert!(quick.error <= coarse.error);
         // In between, the predicted error is the items' and within the budget, cheaper than exact.
         let budget = 0.3 * coarse.error;
         let mid = plan(&step, ViewOrder::Ids, &fp, &COSTS, &Nothing, Target::Error(budget));
         assert!(mid.met && mid.error <= budget && mid.cost < exact.cost && mid.cost > coarse.cost);
         assert!((frame_error(&step, &mid.items, &fp) - mid.error).abs() <= 1e-9 * mid.error);
-        // A time budget: within it, and better than the cheapest frame.
-        let timed = plan(&step, ViewOrder::Ids, &fp, &COSTS, &Nothing, Target::Cost(mid.cost));
-        assert!(timed.met && timed.cost <= mid.cost && timed.error < coarse.error);
-        let all = plan(&step, ViewOrder::Ids, &fp, &COSTS, &Nothing, Target::Cost(exact.cost));
+        // A time budget: within it, better than the cheapest frame, and exact with room for all.
+        let all = plan(&step, ViewOrder::Ids, &fp, &COSTS, &Nothing, Target::Cost(f64::INFINITY));
         assert_eq!(all.error, 0.0);
+        let budget = 0.5 * (quick.cost + all.cost);
+        let timed = plan(&step, ViewOrder::Ids, &fp, &COSTS, &Nothing, Target::Cost(budget));
+        assert!(timed.met && timed.cost <= budget && timed.error < quick.error && timed.error > 0.0);
     }
 }

@@ -17,15 +17,21 @@
 //! - `counts`: `bins` + 1 fractions of its values (voxels x steps): one per bin, then the
 //!   missing ones;
 //! - `deviation` (inner spans only, the T - 1 of them in preorder): per bin of the voxels'
-//!   means over the span (voxels finite at every step of it), the fraction of the leaf's
-//!   voxels in the bin and `ceil(sqrt(rms / (max - min)) * 65535)` of their RMS deviation from
-//!   their means; then the fraction of voxels missing at some steps of the span only;
+//!   values at the span's first step (the step whose image a DATA item over the span shows),
+//!   over the voxels finite at every step of the span, the fraction of the leaf's voxels in the
+//!   bin and `ceil(sqrt(rms / (max - min)) * 65535)` of the RMS over the span's steps of their
+//!   difference from that first value; then the fraction of voxels missing at some steps of
+//!   the span only;
 //! - `lines`: per axis (x, y, z), how much of the values' variance survives averaging along the
 //!   brick: the variance of the means of its lines of voxels along that axis (each line at each
-//!   step, over its finite voxels) over the variance of its values, `ceil(ratio * 65535)` (the
-//!   ratio clamped to [0, 1]; 1 where the values do not vary). A ray through the brick along
-//!   that axis sees the line's mean, so the error of drawing the brick as one constant shrinks
-//!   by this ratio where the data vary within it, and not where they vary across bricks.
+//!   step, over its finite voxels) over the variance of its values; then, for inner spans, the
+//!   same for their changes in time: the mean square over the span of each line's mean's
+//!   difference from its value at the first step (lines with a finite voxel at every step) over
+//!   the voxels' (voxels finite at every step). Each as `ceil(ratio * 255)` in a byte, the ratio clamped to [0, 1] and 1 where
+//!   nothing varies (the change ratios of a time leaf are 0). A ray through the brick along an
+//!   axis sees the line's mean, so the error of drawing the brick as one constant, or of reusing
+//!   one step's image at another, shrinks by these ratios where the data vary within the brick,
+//!   and not where they vary across bricks.
 
 use super::TimeTree;
 use crate::stats::Moments;
@@ -34,6 +40,8 @@ use crate::stats::Moments;
 pub const LEVELS: u32 = 24;
 /// A stored fraction is `ceil(fraction * FULL)`.
 pub const FULL: u64 = u16::MAX as u64;
+/// Line ratios per (leaf, span): three of the values, three of their changes.
+pub const LINES: usize = 6;
 
 /// Bins per (leaf, span) for a brick of side `brick`: 6 at 8 (so that the summaries stay
 /// within 5% of the data even for small grids of part bricks: 3.7% for whole bricks), the
@@ -163,8 +171,9 @@ pub struct Summary {
     /// `(bins + 1) * 2` codes per (leaf, inner span), inner spans numbered in preorder; one row
     /// of zeros per leaf when the series has one step.
     pub deviation: Vec<u16>,
-    /// Three line-variance ratios per (leaf, span).
-    pub lines: Vec<u16>,
+    /// Six line-variance ratios per (leaf, span): of the values along x, y, z, then of their
+    /// changes in time.
+    pub lines: Vec<u8>,
     /// The number of each span among the inner spans (`u32::MAX` for a time leaf).
     pub inner: Vec<u32>,
 }
@@ -190,13 +199,19 @@ pub fn inner_spans(time: &TimeTree) -> (Vec<u32>, usize) {
 
 impl Summary {
     pub fn bytes(&self) -> usize {
-        self.place.len() * 4 + (self.counts.len() + self.deviation.len() + self.lines.len()) * 2
+        self.place.len() * 4 + (self.counts.len() + self.deviation.len()) * 2 + self.lines.len()
     }
 
-    /// The line-variance ratios of (leaf, span) along x, y and z.
+    /// The line-variance ratios of (leaf, span)'s values along x, y and z.
     pub fn lines(&self, leaf: usize, span: usize, spans: usize) -> [f64; 3] {
-        let at = (leaf * spans + span) * 3;
-        std::array::from_fn(|a| self.lines[at + a] as f64 / FULL as f64)
+        let at = (leaf * spans + span) * LINES;
+        std::array::from_fn(|a| self.lines[at + a] as f64 / u8::MAX as f64)
+    }
+
+    /// The line-variance ratios of (leaf, span)'s changes in time along x, y and z.
+    pub fn change_lines(&self, leaf: usize, span: usize, spans: usize) -> [f64; 3] {
+        let at = (leaf * spans + span) * LINES + 3;
+        std::array::from_fn(|a| self.lines[at + a] as f64 / u8::MAX as f64)
     }
 
     pub fn place(&self, leaf: usize, span: usize, spans: usize) -> Place {
@@ -257,6 +272,12 @@ pub struct LeafSummary {
     dims: [usize; 3],
     /// Per span, the moments of the line means along x, y and z (exact, merged into parents).
     line_moments: Vec<[Moments; 3]>,
+    /// Per line along each axis, the moments of its mean over the steps of the spans whose
+    /// children are not merged yet (a stack in the order of the pass).
+    line_stack: Vec<[LineMoments; 3]>,
+    /// Per voxel, its value at the first step of those spans (NaN where missing), a stack the
+    /// same way.
+    first_stack: Vec<Vec<f64>>,
     /// Exact counts per span (`bins + 1` each) while the pass runs; merged into parents.
     exact: Vec<u64>,
     places: Vec<Place>,
@@ -264,7 +285,17 @@ pub struct LeafSummary {
     pub place: Vec<u32>,
     pub counts: Vec<u16>,
     pub deviation: Vec<u16>,
-    pub lines: Vec<u16>,
+    pub lines: Vec<u8>,
+}
+
+/// Per line, the count of steps with a finite voxel on it, the mean of its means and their M2,
+/// and its mean at the span's first step (NaN when none of its voxels is finite then).
+#[derive(Clone, Debug, Default)]
+struct LineMoments {
+    count: Vec<f64>,
+    mean: Vec<f64>,
+    m2: Vec<f64>,
+    first: Vec<f64>,
 }
 
 impl LeafSummary {
@@ -278,7 +309,9 @@ impl LeafSummary {
             voxels: dims.iter().product::<usize>() as u64,
             dims,
             line_moments: vec![[Moments::EMPTY; 3]; spans],
-            lines: vec![0; spans * 3],
+            line_stack: Vec::new(),
+            first_stack: Vec::new(),
+            lines: vec![0; spans * LINES],
             exact: vec![0; spans * (bins + 1)],
             places: vec![Place::default(); spans],
             inner,
@@ -295,7 +328,8 @@ impl LeafSummary {
         }
         self.place[s] = self.places[s].pack();
         for a in 0..3 {
-            self.lines[s * 3 + a] = line_code(&self.line_moments[s][a], m);
+            let [lines, values] = [&self.line_moments[s][a], m].map(|m| m.m2 / m.count.max(1.0));
+            self.lines[s * LINES + a] = ratio_code(lines, values);
         }
     }
 
@@ -313,7 +347,18 @@ impl LeafSummary {
                 row[bins] += 1;
             }
         }
-        self.line_moments[s] = line_means(values, present, self.dims);
+        let lines = line_means(values, present, self.dims);
+        self.line_moments[s] = std::array::from_fn(|a| {
+            let finite: Vec<f64> = lines[a].iter().copied().filter(|v| !v.is_nan()).collect();
+            two_pass(&finite)
+        });
+        self.line_stack.push(lines.map(|means| LineMoments {
+            count: means.iter().map(|v| if v.is_nan() { 0.0 } else { 1.0 }).collect(),
+            m2: vec![0.0; means.len()],
+            mean: means.iter().map(|&v| if v.is_nan() { 0.0 } else { v }).collect(),
+            first: means,
+        }));
+        self.first_stack.push(values.iter().zip(present).map(|(&v, &p)| if p > 0.0 { v } else { f64::NAN }).collect());
         self.store_counts(s, self.voxels, m);
     }
 
@@ -349,19 +394,23 @@ impl LeafSummary {
         self.line_moments[s] = std::array::from_fn(|a| self.line_moments[left][a].merge(&self.line_moments[right][a]));
         self.store_counts(s, self.voxels * steps as u64, m);
 
-        // The voxels' means and deviations over the span.
+        // The voxels' differences over the span from their values at its first step: the sum
+        // over the steps of (x - x_a)^2 is M2 + n (mean - x_a)^2.
         let n = steps as f64;
+        let _ = self.first_stack.pop().expect("the right child's first values");
+        let first = self.first_stack.pop().expect("the left child's first values");
         let mut voxels = vec![0u64; w];
         let mut sum_m2 = vec![0.0f64; bins];
         for i in 0..mean.len() {
             if count[i] == n {
-                let k = place.bin(self.lattice.cell(mean[i]), bins);
+                let k = place.bin(self.lattice.cell(first[i]), bins);
                 voxels[k] += 1;
-                sum_m2[k] += m2[i];
+                sum_m2[k] += m2[i] + n * (mean[i] - first[i]).powi(2);
             } else if count[i] > 0.0 {
                 voxels[bins] += 1; // missing at some steps only
             }
         }
+        self.first_stack.push(first);
         let width = if m.count > 0.0 { m.max - m.min } else { 0.0 };
         let at = self.inner[s] as usize * w * 2;
         for k in 0..w {
@@ -371,12 +420,44 @@ impl LeafSummary {
                 self.deviation[at + 2 * k + 1] = deviation_code(rms, width);
             }
         }
+
+        // How the lines' means change over the span, against how the voxels do.
+        let right_lines = self.line_stack.pop().expect("the right child's lines");
+        let mut lines = self.line_stack.pop().expect("the left child's lines");
+        let whole: usize = voxels[..bins].iter().sum::<u64>() as usize;
+        let voxel_variance = sum_m2.iter().sum::<f64>() / (whole.max(1) as f64 * n);
+        for a in 0..3 {
+            let (acc, other) = (&mut lines[a], &right_lines[a]);
+            let (mut sum, mut count) = (0.0f64, 0.0f64);
+            for i in 0..acc.mean.len() {
+                let (ca, cb) = (acc.count[i], other.count[i]);
+                let c = ca + cb;
+                if cb > 0.0 {
+                    if ca > 0.0 {
+                        let delta = other.mean[i] - acc.mean[i];
+                        acc.mean[i] += delta * (cb / c);
+                        acc.m2[i] += other.m2[i] + delta * delta * (ca * cb / c);
+                    } else {
+                        acc.mean[i] = other.mean[i];
+                        acc.m2[i] = other.m2[i];
+                    }
+                }
+                acc.count[i] = c;
+                if c == n {
+                    sum += acc.m2[i] + n * (acc.mean[i] - acc.first[i]).powi(2);
+                    count += 1.0;
+                }
+            }
+            self.lines[s * LINES + 3 + a] = ratio_code(sum / (count.max(1.0) * n), voxel_variance);
+        }
+        self.line_stack.push(lines);
     }
 }
 
-/// The moments of the means of the lines of voxels along x, y and z of one step's own voxels
-/// (x fastest; `values[i]` where `present[i]`), over their finite voxels.
-fn line_means(values: &[f64], present: &[f64], [nx, ny, nz]: [usize; 3]) -> [Moments; 3] {
+/// The means of the lines of voxels along x, y and z of one step's own voxels (x fastest;
+/// `values[i]` where `present[i]`) over their finite voxels, NaN for a line with none; lines
+/// in the order of their other two coordinates, the lower axis fastest.
+fn line_means(values: &[f64], present: &[f64], [nx, ny, nz]: [usize; 3]) -> [Vec<f64>; 3] {
     let at = |x: usize, y: usize, z: usize| (z * ny + y) * nx + x;
     let line = |points: &mut dyn Iterator<Item = usize>| {
         let (mut sum, mut n) = (0.0, 0.0);
@@ -386,12 +467,16 @@ fn line_means(values: &[f64], present: &[f64], [nx, ny, nz]: [usize; 3]) -> [Mom
                 n += 1.0;
             }
         }
-        (n > 0.0).then(|| sum / n)
+        if n > 0.0 {
+            sum / n
+        } else {
+            f64::NAN
+        }
     };
-    let along_x: Vec<f64> = (0..ny * nz).filter_map(|yz| line(&mut (0..nx).map(|x| at(x, yz % ny, yz / ny)))).collect();
-    let along_y: Vec<f64> = (0..nx * nz).filter_map(|xz| line(&mut (0..ny).map(|y| at(xz % nx, y, xz / nx)))).collect();
-    let along_z: Vec<f64> = (0..nx * ny).filter_map(|xy| line(&mut (0..nz).map(|z| at(xy % nx, xy / nx, z)))).collect();
-    [along_x, along_y, along_z].map(|means| two_pass(&means))
+    let along_x = (0..ny * nz).map(|yz| line(&mut (0..nx).map(|x| at(x, yz % ny, yz / ny)))).collect();
+    let along_y = (0..nx * nz).map(|xz| line(&mut (0..ny).map(|y| at(xz % nx, y, xz / nx)))).collect();
+    let along_z = (0..nx * ny).map(|xy| line(&mut (0..nz).map(|z| at(xy % nx, xy / nx, z)))).collect();
+    [along_x, along_y, along_z]
 }
 
 /// Moments of f64 values in two passes (the mean, then the squared deviations from it).
@@ -406,14 +491,13 @@ fn two_pass(values: &[f64]) -> Moments {
     Moments { count, mean, m2, min, max }
 }
 
-/// `ceil(ratio * FULL)` of the variance of the line means over that of the values (1 where
-/// the values do not vary).
-fn line_code(lines: &Moments, values: &Moments) -> u16 {
-    let (var_lines, var_values) = (lines.m2 / lines.count.max(1.0), values.m2 / values.count.max(1.0));
-    if !(var_values > 0.0) {
-        return FULL as u16;
+/// `ceil(ratio * 255)` of a variance of line means over the voxels' (1 where the voxels do not
+/// vary).
+fn ratio_code(lines: f64, voxels: f64) -> u8 {
+    if !(voxels > 0.0) {
+        return u8::MAX;
     }
-    ((var_lines / var_values).clamp(0.0, 1.0) * FULL as f64).ceil() as u16
+    ((lines / voxels).clamp(0.0, 1.0) * u8::MAX as f64).ceil() as u8
 }
 
 #[cfg(test)]

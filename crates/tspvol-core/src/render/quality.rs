@@ -1,0 +1,398 @@
+//! What a frame is rendered for (`Quality`): DESIGN.md's tolerances, compared with the build's
+//! statistics or with colour errors, or a target, a PSNR (the cheapest frame predicted to meet
+//! it) or a time (the best predicted frame within it), planned by `tsp::plan` from the colour
+//! errors under the renderer's transfer function, the screen footprint of every node and the
+//! costs measured on earlier frames. Every composite frame of a tree with value summaries also
+//! reports its predicted PSNR.
+
+use std::sync::{Arc, Mutex};
+
+use super::camera::{Camera, View};
+use super::raycast::OwnedBox;
+use super::transfer::{Classifier, TransferFunction};
+use crate::error::{Error, Result};
+use crate::tsp::colour::{check_summaries, ColourErrors, ColourTable};
+use crate::tsp::plan::{Costs, Footprint, Seen};
+use crate::tsp::Tree;
+
+/// What a frame is rendered for.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Quality {
+    /// DESIGN.md's traversal with these tolerances, against the build's statistics or (with
+    /// `colour`) the colour errors.
+    Tolerances { spatial: f64, temporal: f64, colour: bool },
+    /// The cheapest frame whose predicted PSNR against the exact frame is at least this many
+    /// dB (+inf: the exact frame).
+    Psnr(f64),
+    /// The best predicted frame within this many milliseconds.
+    Ms(f64),
+}
+
+impl Quality {
+    pub fn tolerances(spatial: f64, temporal: f64) -> Quality {
+        Quality::Tolerances { spatial, temporal, colour: false }
+    }
+
+    pub fn check(&self) -> Result<()> {
+        match *self {
+            Quality::Tolerances { spatial, temporal, .. } => {
+                crate::tsp::traverse::check_tolerance("spatial_tol", spatial)?;
+                crate::tsp::traverse::check_tolerance("temporal_tol", temporal)
+            }
+            Quality::Psnr(db) if !(db > 0.0) => {
+                Err(Error::parameter("target_psnr", format!("must be a PSNR in dB above 0 (inf: exact), got {db}")))
+            }
+            Quality::Ms(ms) if !(ms > 0.0 && ms.is_finite()) => {
+                Err(Error::parameter("target_ms", format!("must be a time in milliseconds above 0, got {ms}")))
+            }
+            _ => Ok(()),
+        }
+    }
+
+    /// Whether the frame may reuse images of other steps and approximations.
+    pub fn approximate(&self) -> bool {
+        match *self {
+            Quality::Tolerances { spatial, temporal, .. } => spatial > 0.0 || temporal > 0.0,
+            Quality::Psnr(db) => db.is_finite(),
+            Quality::Ms(_) => true,
+        }
+    }
+
+    /// Whether it needs colour errors (and so value summaries).
+    pub fn colour(&self) -> bool {
+        !matches!(self, Quality::Tolerances { colour: false, .. })
+    }
+
+    /// The option that asks for colour errors, for messages.
+    pub fn parameter(&self) -> &'static str {
+        match self {
+            Quality::Tolerances { .. } => "error",
+            Quality::Psnr(_) => "target_psnr",
+            Quality::Ms(_) => "target_ms",
+        }
+    }
+}
+
+/// The colour table of a transfer function prepared as `classifier` for samples `per_unit`
+/// of its unit apart: each value's sample classification over the step, in premultiplied RGBA
+/// per unit length.
+pub fn colour_table(
+    classifier: Arc<Classifier>,
+    tf: &TransferFunction,
+    value_range: [f32; 2],
+    per_unit: f64,
+) -> ColourTable {
+    let breaks: Vec<f32> = tf.opacity.iter().map(|p| p[0] as f32).collect();
+    let scale = (1.0 / per_unit) as f32;
+    let rgba = Arc::new(move |v: f32| classifier.classify(v).map_or([0.0; 4], |q| q.map(|x| x * scale)));
+    ColourTable::new(rgba, value_range, &breaks)
+}
+
+/// The colour errors of `tree` under `tf` for samples `step` voxel lengths apart.
+pub fn colour_errors(
+    tree: &Arc<Tree>,
+    tf: &TransferFunction,
+    step: f64,
+    parameter: &'static str,
+) -> Result<ColourErrors> {
+    check_summaries(tree, parameter)?;
+    super::settings::check_step(step)?;
+    let l = tree.grid.voxel_length();
+    let per_unit = step * l / tf.unit.unwrap_or(l);
+    let classifier = Arc::new(tf.classifier(tree.value_range, per_unit)?);
+    ColourErrors::new(tree.clone(), colour_table(classifier, tf, tree.value_range, per_unit))
+}
+
+/// The screen footprint of every node: the area its box covers (the convex hull of its eight
+/// projected corners, clipped to the image), the mean length of the rays through it (its
+/// volume over its projected area, in `unit`s: exact for a parallel projection, at the box's
+/// centre for a perspective one), its partial image's rectangle and its samples at step `dt`.
+pub fn footprints(tree: &Tree, camera: &Camera, view: &View, unit: f64, dt: f64) -> Vec<Footprint> {
+    let g = &tree.grid;
+    let forward = normalize(sub(camera.look_at, camera.position));
+    let across = normalize(cross(forward, camera.up));
+    let (w, h) = (view.width as f64, view.height as f64);
+    tree.octree
+        .nodes
+        .iter()
+        .map(|node| {
+            let (lo, hi) = OwnedBox::new(node.lo, node.hi, g.dims).corners();
+            let [x0, x1, y0, y1] = view.footprint(lo, hi);
+            let rect = (x1.saturating_sub(x0) * y1.saturating_sub(y0)) as f64;
+            let world = |v: [f64; 3]| -> [f64; 3] { std::array::from_fn(|a| g.origin[a] + v[a] * g.spacing[a]) };
+            let (wlo, whi) = (world(lo), world(hi));
+            // A flat box (one voxel thick) still holds a slab of samples one voxel length deep.
+            let extent: [f64; 3] = std::array::from_fn(|a| (whi[a] - wlo[a]).max(g.voxel_length()));
+            let volume = extent[0] * extent[1] * extent[2];
+            let diagonal = (extent.iter().map(|e| e * e).sum::<f64>()).sqrt();
+            let mut corners = Vec::with_capacity(8);
+            for c in 0..8 {
+                let p: [f64; 3] = std::array::from_fn(|a| if c >> a & 1 == 0 { wlo[a] } else { whi[a] });
+                match view.project(p) {
+                    Some(q) => corners.push(q),
+                    None => break,
+                }
+            }
+            let centre: [f64; 3] = std::array::from_fn(|a| 0.5 * (wlo[a] + whi[a]));
+            let scale = match (view.project(centre), view.project(add(centre, across))) {
+                (Some(a), Some(b)) => ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt(),
+                _ => 0.0,
+            };
+            if corners.len() < 8 || !(scale > 0.0) {
+                // The eye is inside or beside the box: it can cover the whole image.
+                let depth = diagonal;
+                return Footprint { area: w * h, depth: depth / unit, rect, samples: w * h * depth / dt };
+            }
+            let area = clipped_area(&hull(corners), w, h);
+            let world_area = area / (scale * scale);
+            let depth = if world_area > 0.0 { (volume / world_area).min(diagonal) } else { 0.0 };
+            Footprint { area, depth: depth / unit, rect, samples: area * depth / dt }
+        })
+        .collect()
+}
+
+fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    std::array::from_fn(|i| a[i] - b[i])
+}
+
+fn add(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    std::array::from_fn(|i| a[i] + b[i])
+}
+
+fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+}
+
+fn normalize(a: [f64; 3]) -> [f64; 3] {
+    let n = (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt();
+    if n > 0.0 {
+        a.map(|v| v / n)
+    } else {
+        a
+    }
+}
+
+/// The convex hull of points, counter-clockwise (Andrew's monotone chain).
+fn hull(mut p: Vec<[f64; 2]>) -> Vec<[f64; 2]> {
+    p.sort_by(|a, b| a[0].total_cmp(&b[0]).then(a[1].total_cmp(&b[1])));
+    p.dedup();
+    if p.len() < 3 {
+        return p;
+    }
+    let turn = |o: [f64; 2], a: [f64; 2], b: [f64; 2]| (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0]);
+    let mut out: Vec<[f64; 2]> = Vec::with_capacity(2 * p.len());
+    for pass in 0..2 {
+        let start = out.len();
+        let points: Box<dyn Iterator<Item = &[f64; 2]>> =
+            if pass == 0 { Box::new(p.iter()) } else { Box::new(p.iter().rev()) };
+        for &q in points {
+            while out.len() >= start + 2 && turn(out[out.len() - 2], out[out.len() - 1], q) <= 0.0 {
+                out.pop();
+            }
+            out.push(q);
+        }
+        out.pop();
+    }
+    out
+}
+
+/// The area of a convex polygon clipped to the rectangle [0, w] x [0, h] (Sutherland-Hodgman).
+fn clipped_area(poly: &[[f64; 2]], w: f64, h: f64) -> f64 {
+    let mut p = poly.to_vec();
+    for (axis, bound, keep_below) in [(0, 0.0, false), (0, w, true), (1, 0.0, false), (1, h, true)] {
+        if p.is_empty() {
+            break;
+        }
+        let inside = |q: &[f64; 2]| if keep_below { q[axis] <= bound } else { q[axis] >= bound };
+        let mut out = Vec::with_capacity(p.len() + 2);
+        for i in 0..p.len() {
+            let (a, b) = (p[i], p[(i + 1) % p.len()]);
+            let (ia, ib) = (inside(&a), inside(&b));
+            if ia {
+                out.push(a);
+            }
+            if ia != ib {
+                let t = (bound - a[axis]) / (b[axis] - a[axis]);
+                out.push([a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])]);
+            }
+        }
+        p = out;
+    }
+    let n = p.len();
+    (0..n).map(|i| p[i][0] * p[(i + 1) % n][1] - p[(i + 1) % n][0] * p[i][1]).sum::<f64>().abs() * 0.5
+}
+
+/// The costs a renderer starts with (ms of one thread per unit), before it has measured its
+/// own: about what the eight-lane march and the closed-form MEAN items take on a current core.
+pub const DEFAULT_COSTS: Costs = Costs { sample: 4e-6, brick: 0.05, mean_pixel: 2e-5, composite_pixel: 2e-6 };
+
+/// How much of each new measurement the running cost estimates take.
+const LEARNING_RATE: f64 = 0.3;
+
+/// The costs a renderer has measured, updated after each frame.
+#[derive(Clone, Copy, Debug)]
+pub struct Measured {
+    pub costs: Costs,
+    /// Per frame, the time outside rendering and compositing items (traversal and planning,
+    /// the frame's own buffers).
+    pub overhead_ms: f64,
+}
+
+impl Default for Measured {
+    fn default() -> Self {
+        Measured { costs: DEFAULT_COSTS, overhead_ms: 1.0 }
+    }
+}
+
+/// One frame's work and time, for `Measured::learn`.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Work {
+    pub data_ms: f64,
+    pub data_samples: f64,
+    pub mean_ms: f64,
+    pub mean_pixels: f64,
+    pub composite_ms: f64,
+    pub composite_pixels: f64,
+    pub bricks: f64,
+    pub brick_ms: f64,
+    pub overhead_ms: f64,
+}
+
+impl Measured {
+    pub fn learn(&mut self, w: &Work) {
+        let blend = |old: &mut f64, ms: f64, units: f64| {
+            if units > 0.0 && ms > 0.0 {
+                *old += LEARNING_RATE * (ms / units - *old);
+            }
+        };
+        blend(&mut self.costs.sample, w.data_ms, w.data_samples);
+        blend(&mut self.costs.mean_pixel, w.mean_ms, w.mean_pixels);
+        blend(&mut self.costs.composite_pixel, w.composite_ms, w.composite_pixels);
+        blend(&mut self.costs.brick, w.brick_ms, w.bricks);
+        if w.overhead_ms > 0.0 {
+            self.overhead_ms += LEARNING_RATE * (w.overhead_ms - self.overhead_ms);
+        }
+    }
+}
+
+/// A renderer's colour errors under its current settings (made when first needed, dropped
+/// when the settings change) and its measured costs.
+#[derive(Default)]
+pub struct QualityState {
+    errors: Mutex<Option<(u64, Arc<ColourErrors>)>>,
+    pub measured: Mutex<Measured>,
+}
+
+impl QualityState {
+    /// The colour errors under the settings of hash `key`, made by `make` when not held.
+    pub fn errors(&self, key: u64, make: impl FnOnce() -> Result<ColourErrors>) -> Result<Arc<ColourErrors>> {
+        let mut held = self.errors.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some((k, e)) = held.as_ref() {
+            if *k == key {
+                return Ok(e.clone());
+            }
+        }
+        let made = Arc::new(make()?);
+        *held = Some((key, made.clone()));
+        Ok(made)
+    }
+}
+
+/// What the view adds to a step's colour errors (`Seen`): the squared components of the view
+/// direction in voxel space, and per leaf the square of the transmittance in front of it, from
+/// a coarse march of `RAYS` x `RAYS` rays through the leaves' mean opacities at step `t`
+/// (each ray records, for every leaf it enters, the transmittance of what it crossed before;
+/// a leaf no ray meets keeps 1). `table` gives opacity per unit length, `per_unit` is the
+/// sample step over the transfer function's unit.
+pub fn seen(
+    tree: &Tree,
+    camera: &Camera,
+    view: &View,
+    table: &ColourTable,
+    t: usize,
+    per_unit: f64,
+    unit: f64,
+) -> Seen {
+    let g = &tree.grid;
+    let forward = normalize(sub(camera.look_at, camera.position));
+    let voxel = normalize(std::array::from_fn(|a| forward[a] / g.spacing[a]));
+    let axes = voxel.map(|v| v * v);
+    let brick = tree.brick;
+    let cells: [usize; 3] = std::array::from_fn(|a| g.dims[a].div_ceil(brick));
+    let mut lattice = vec![u32::MAX; cells[0] * cells[1] * cells[2]];
+    let leaf_span = tree.time.leaf_of(t);
+    let mut density = vec![0.0f64; tree.octree.leaves.len()];
+    for (l, &id) in tree.octree.leaves.iter().enumerate() {
+        let node = &tree.octree.nodes[id as usize];
+        let c: [usize; 3] = std::array::from_fn(|a| node.lo[a] / brick);
+        lattice[(c[2] * cells[1] + c[1]) * cells[0] + c[0]] = l as u32;
+        let st = tree.stat(id as usize, leaf_span);
+        if !st.is_empty() {
+            // Optical depth per unit length of a sample of the leaf's mean.
+            let a = (table.at(st.mean as f32)[3] as f64 * per_unit).clamp(0.0, 1.0 - 1e-9);
+            density[l] = -(1.0 - a).ln() / per_unit;
+        }
+    }
+    let l = g.voxel_length();
+    let h = brick as f64 * l / 4.0; // world units a step of the coarse march
+    let (mut sum, mut count) = (vec![0.0f64; density.len()], vec![0u32; density.len()]);
+    let hi: [f64; 3] = std::array::from_fn(|a| (g.dims[a] - 1) as f64);
+    for j in 0..RAYS {
+        for i in 0..RAYS {
+            let (px, py) = ((i * view.width) / RAYS, (j * view.height) / RAYS);
+            let ray = view.ray(px.min(view.width - 1), py.min(view.height - 1));
+            let (o, d) = (ray.origin.map(|v| v as f64), ray.dir.map(|v| v as f64));
+            // The ray's parameter range inside the grid's box (voxel space, world parameter).
+            let (mut s0, mut s1) = (0.0f64, f64::INFINITY);
+            for a in 0..3 {
+                if d[a].abs() < 1e-300 {
+                    if o[a] < 0.0 || o[a] > hi[a] {
+                        s1 = -1.0;
+                    }
+                    continue;
+                }
+                let (u, v) = ((0.0 - o[a]) / d[a], (hi[a] - o[a]) / d[a]);
+                s0 = s0.max(u.min(v));
+                s1 = s1.min(u.max(v));
+            }
+            let (mut tau, mut last) = (0.0f64, u32::MAX);
+            let mut s = s0;
+            while s <= s1 {
+                let p: [f64; 3] = std::array::from_fn(|a| o[a] + d[a] * s);
+                let c: [usize; 3] = std::array::from_fn(|a| ((p[a].max(0.0) as usize) / brick).min(cells[a] - 1));
+                let leaf = lattice[(c[2] * cells[1] + c[1]) * cells[0] + c[0]];
+                if leaf != u32::MAX {
+                    if leaf != last {
+                        let transmittance = (-tau).exp();
+                        sum[leaf as usize] += transmittance * transmittance;
+                        count[leaf as usize] += 1;
+                        last = leaf;
+                    }
+                    tau += density[leaf as usize] * h / unit;
+                }
+                s += h;
+            }
+        }
+    }
+    let attenuation = sum.iter().zip(&count).map(|(&s, &n)| if n > 0 { s / n as f64 } else { 1.0 }).collect();
+    Seen { axes, attenuation }
+}
+
+/// Rays per image side of the coarse march that estimates what lies in front of each leaf.
+const RAYS: usize = 48;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn hull_and_clipped_area_of_a_square_and_a_triangle() {
+        let square = hull(vec![[0.0, 0.0], [2.0, 0.0], [2.0, 2.0], [0.0, 2.0], [1.0, 1.0], [2.0, 1.0]]);
+        assert_eq!(square.len(), 4);
+        assert!((clipped_area(&square, 10.0, 10.0) - 4.0).abs() < 1e-12);
+        assert!((clipped_area(&square, 1.0, 10.0) - 2.0).abs() < 1e-12, "cut at x = 1");
+        let triangle = hull(vec![[-1.0, 0.0], [3.0, 0.0], [-1.0, 4.0]]);
+        // The part of the triangle x, y >= 0, x + y <= 3 inside [0, 10]^2.
+        assert!((clipped_area(&triangle, 10.0, 10.0) - 4.5).abs() < 1e-12);
+    }
+}

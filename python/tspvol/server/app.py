@@ -200,6 +200,8 @@ class Viewer:
             "limits": {"max_side": self.limits.max_side, "min_side": self.limits.min_side,
                        "min_step": self.limits.min_step, "max_step": self.limits.max_step, "max_ahead": MAX_AHEAD,
                        "max_samples": self.limits.max_samples},
+            # Quality targets need the value summaries of a store of format version 2.
+            "targets": tree.summary_nbytes > 0,
             "memory_budget": self.sessions.budget,
             "max_sessions": self.sessions.max_sessions,
         })
@@ -399,7 +401,7 @@ def create_app(tree: Tree, *, data=None, title: str | None = None, times=None,
     async def error(request: Request):
         req, _ = _request(request)
         v = req.view
-        if v.spatial_tol == 0 and v.temporal_tol == 0:
+        if v.exact:
             return JSONResponse({"t": v.t, "spatial_tol": 0.0, "temporal_tol": 0.0, "rmse": 0.0, "max_abs": 0.0,
                                  "psnr_db": None, "exact_ms": 0.0}, headers=no_store)
         session = await admit(request, req.session)

@@ -56,7 +56,8 @@ DEFAULT_IDLE_TIMEOUT = 10.0
 MAX_RETRY_AFTER_S = 2
 
 _STAT_KEYS = ("ms", "traverse_ms", "render_ms", "composite_ms", "items_mean", "items_data", "items_skipped",
-              "images_reused", "images_rendered", "bricks_loaded", "bytes_read", "samples")
+              "images_reused", "images_rendered", "bricks_loaded", "bytes_read", "samples", "predicted_psnr",
+              "planned_ms")
 
 
 class _Trimmer:
@@ -218,11 +219,16 @@ class Session:
             while len(self._recent) > RECENT_FRAMES:
                 self._recent.popitem(last=False)
 
+    def targets(self, view: View) -> bool:
+        """Whether quality targets work for ``view``: the tree has value summaries (a store of
+        format version 2) and the mode is composite."""
+        return self.tree.summary_nbytes > 0 and view.mode == "composite"
+
     def _render(self, slot: _Slot, request: FrameRequest, ahead: bool) -> ServedFrame:
         """Renders with ``slot``'s renderer (the caller holds its lock)."""
         view = request.view
         dropped = slot.settle(view)
-        frame = slot.renderer.render(view.t, view.spatial_tol, view.temporal_tol)
+        frame = slot.renderer.render(view.t, **view.quality(request.preview, self.targets(view)))
         clock = time.perf_counter()
         rgb = frame.to_uint8(view.background)
         body = encode(rgb, request.format, request.quality)
@@ -238,7 +244,10 @@ class Session:
         meta.update(
             t=view.t, time=None if self.times is None else float(self.times[view.t]),
             width=view.width, height=view.height, spatial_tol=view.spatial_tol, temporal_tol=view.temporal_tol,
-            exact=view.spatial_tol == 0 and view.temporal_tol == 0, preview=request.preview, ahead=ahead,
+            psnr=view.psnr, error=view.error, targets=self.targets(view),
+            drag_ms=view.drag_ms if request.preview and view.psnr is not None and self.targets(view) else None,
+            exact=view.exact or (view.psnr is not None and not self.targets(view)), preview=request.preview,
+            ahead=ahead,
             mode=view.mode, cache_bytes=int(s.get("cache_bytes", 0)), cache_budget=budget,
         )
         return meta
@@ -315,9 +324,9 @@ class Session:
             slot.settle(view)
             renderer = slot.renderer
             if approx is None:  # not served lately: render it here as well
-                approx = renderer.render(view.t, view.spatial_tol, view.temporal_tol).to_uint8(view.background)
+                approx = renderer.render(view.t, **view.quality(False, self.targets(view))).to_uint8(view.background)
             exact_frame = renderer.render(view.t, 0.0, 0.0)
-        result = {"t": view.t, "spatial_tol": view.spatial_tol, "temporal_tol": view.temporal_tol,
+        result = {"t": view.t, "spatial_tol": view.spatial_tol, "temporal_tol": view.temporal_tol, "psnr": view.psnr,
                   **psnr(approx, exact_frame.to_uint8(view.background)), "exact_ms": exact_frame.stats["ms"]}
         with self._state:
             self._errors[key] = result

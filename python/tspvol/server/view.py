@@ -8,7 +8,14 @@ names make up the page's URL, so that a link reopens the same view.
 name       meaning                                                      default
 =========  ===========================================================  ==============
 t          time step, 0 to T-1                                          0
+psnr       quality target in dB (``inf``: exact; empty: the tolerances  (empty)
+           decide); needs value summaries and composite mode, else the
+           frame is exact
+ms         time budget in ms of the frames sent while the user drags    60
+           (with a quality target)
 ts, tt     spatial and temporal tolerance (>= 0; 0 and 0 are exact)     0, 0
+err        what the tolerances are compared with: ``data`` (the build's  data
+           statistics) or ``colour``
 az, el     camera azimuth and elevation in degrees (Camera.orbit)       30, 20
 zoom       zoom factor (1 frames the whole volume)                      1
 fov        vertical field of view in degrees; empty for orthographic    (orthographic)
@@ -50,12 +57,14 @@ from ..transfer import TransferFunction
 __all__ = ["View", "FrameRequest", "parse_view", "parse_frame_request", "VIEW_KEYS", "REQUEST_KEYS", "Limits",
            "estimated_samples", "SampleBudgetError"]
 
-VIEW_KEYS = ("t", "ts", "tt", "az", "el", "zoom", "fov", "cmap", "op", "range", "scale", "w", "h", "step", "shading",
-             "mode", "bg")
+VIEW_KEYS = ("t", "psnr", "ms", "ts", "tt", "err", "az", "el", "zoom", "fov", "cmap", "op", "range", "scale", "w", "h",
+             "step", "shading", "mode", "bg")
 REQUEST_KEYS = ("sid", "fmt", "q", "ahead", "preview")
 
 #: Exact frames unless the page turns a tolerance on (and then it shows their measured error).
 DEFAULT_TEMPORAL_TOL = 0.0
+#: The time budget of the frames sent while the user drags, with a quality target.
+DEFAULT_DRAG_MS = 60.0
 DEFAULT_SIZE = 384
 MAX_AHEAD = 8
 _SESSION_ID = re.compile(r"[A-Za-z0-9_-]{1,64}")
@@ -109,6 +118,26 @@ class View:
     shading: bool = False
     background: tuple[float, float, float] = (0.0, 0.0, 0.0)
     mode: str = "composite"
+    psnr: float | None = None
+    error: str = "data"
+    drag_ms: float = DEFAULT_DRAG_MS
+
+    @property
+    def exact(self) -> bool:
+        """Whether the frame is the exact one (a quality target of inf, or tolerances 0)."""
+        if self.psnr is not None:
+            return math.isinf(self.psnr)
+        return self.spatial_tol == 0 and self.temporal_tol == 0
+
+    def quality(self, preview: bool, targets: bool) -> dict[str, Any]:
+        """The keywords of ``Renderer.render`` for this view: the quality target (while the
+        user drags, the time budget instead), or the tolerances. Without ``targets`` (a tree
+        without value summaries, or MIP) a target gives the exact frame."""
+        if self.psnr is not None:
+            if not targets or math.isinf(self.psnr):
+                return {}
+            return {"target_ms": self.drag_ms} if preview else {"target_psnr": self.psnr}
+        return {"spatial_tol": self.spatial_tol, "temporal_tol": self.temporal_tol, "error": self.error}
 
     # The parts of the view that the renderer's settings hold, by the name the page shows.
     def camera_key(self) -> tuple:
@@ -155,11 +184,14 @@ class View:
         """The view as query parameters (the inverse of :func:`parse_view`)."""
         q = {
             "t": str(self.t), "ts": _num(self.spatial_tol), "tt": _num(self.temporal_tol),
+            "err": self.error, "ms": _num(self.drag_ms),
             "az": _num(self.azimuth), "el": _num(self.elevation), "zoom": _num(self.zoom),
             "cmap": self.colormap, "scale": self.scale, "w": str(self.width), "h": str(self.height),
             "step": _num(self.step), "shading": "1" if self.shading else "0", "mode": self.mode,
             "bg": ",".join(_num(c) for c in self.background),
         }
+        if self.psnr is not None:
+            q["psnr"] = "inf" if math.isinf(self.psnr) else _num(self.psnr)
         if self.fov is not None:
             q["fov"] = _num(self.fov)
         if self.opacity is not None:
@@ -181,7 +213,8 @@ class FrameRequest:
     def key(self) -> tuple:
         """A frame's identity: the same key gives the same bytes."""
         v = self.view
-        return (v.settings_key(), v.t, v.spatial_tol, v.temporal_tol, v.background, self.format, self.quality)
+        return (v.settings_key(), v.t, v.spatial_tol, v.temporal_tol, v.error, v.psnr, v.background, self.format,
+                self.quality)
 
 
 def _num(x: float) -> str:
@@ -276,6 +309,19 @@ def parse_view(params: Mapping[str, str], limits: Limits) -> View:
             raise StepOutOfRangeError(f"t: step {t} is out of range: the series has steps 0 to {steps - 1}")
     ts = _number(params, "ts", 0.0, "the spatial tolerance", low=0.0, allow_inf=True)
     tt = _number(params, "tt", DEFAULT_TEMPORAL_TOL, "the temporal tolerance", low=0.0, allow_inf=True)
+    psnr_text = params.get("psnr")
+    psnr = None
+    if psnr_text is not None and psnr_text.strip() not in ("", "none"):
+        psnr = math.inf if psnr_text.strip() == "exact" else _number(
+            params, "psnr", 0.0, "the quality target (dB)", low=0.0, low_open=True, allow_inf=True)
+        if ts != 0 or tt != 0:
+            raise ParameterError("psnr: a quality target replaces the tolerances; leave ts and tt at 0 (or psnr empty)")
+    drag_ms = _number(params, "ms", DEFAULT_DRAG_MS, "the time budget while dragging (ms)", low=1.0, high=10000.0)
+    error = (params.get("err") or "data").strip()
+    if error == "color":
+        error = "colour"
+    if error not in ("data", "colour"):
+        raise ParameterError(f"err: choose data or colour, got {error!r}")
     az = _number(params, "az", DEFAULT_AZIMUTH, "the azimuth (degrees)", low=-1e6, high=1e6)
     el = _number(params, "el", DEFAULT_ELEVATION, "the elevation (degrees)", low=-90.0, high=90.0)
     zoom = _number(params, "zoom", DEFAULT_ZOOM, "the zoom factor", low=0.01, high=1000.0)
@@ -311,7 +357,7 @@ def parse_view(params: Mapping[str, str], limits: Limits) -> View:
             raise ParameterError(f"bg: expected r,g,b with components in [0, 1], got {bg_text!r}")
         background = (rgb[0], rgb[1], rgb[2])
     view = View(t, ts, tt, az, el, zoom, fov, colormap, opacity, value_range, scale, width, height, step, shading,
-                background, mode)
+                background, mode, psnr, error, drag_ms)
     # The transfer function checks the colour map, the points and the range now, with messages
     # that name them ("unknown colour map 'virdis'; did you mean viridis?").
     view.transfer_function()

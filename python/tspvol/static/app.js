@@ -10,7 +10,7 @@
 (() => {
   const $ = (id) => document.getElementById(id);
   // The parameters of a view, as the server names them; w and h follow the window.
-  const VIEW_KEYS = ["t", "ts", "tt", "az", "el", "zoom", "fov", "cmap", "op", "range", "scale", "w", "h", "step", "shading", "mode", "bg"];
+  const VIEW_KEYS = ["t", "psnr", "ms", "ts", "tt", "err", "az", "el", "zoom", "fov", "cmap", "op", "range", "scale", "w", "h", "step", "shading", "mode", "bg"];
   const URL_KEYS = VIEW_KEYS.filter((k) => k !== "w" && k !== "h");
   const PREVIEW_FACTOR = 2;        // while dragging, frames come at 1/2 resolution
   const AHEAD_PLAYING = 4;         // steps rendered ahead while playing
@@ -93,6 +93,8 @@
     if (q.get("op") !== null && q.get("range") === null) view.range = "";
     if (!view.op) view.op = info.defaults.op;
     view.t = clampInt(view.t, 0, info.steps - 1, 0);
+    // The quality control first: exact until the user asks for less, unless tolerances were given.
+    if (view.psnr === "" && Number(view.ts) === 0 && Number(view.tt) === 0 && info.targets) view.psnr = "inf";
     if (q.get("fps")) ui.fps = clampInt(q.get("fps"), 1, 60, 10);
     ui.exact = q.get("exact") === "1";
     ui.guides = q.get("box") !== "0";
@@ -164,7 +166,7 @@
   function apiQuery(kind) {
     const q = new URLSearchParams();
     for (const k of VIEW_KEYS) if (view[k] !== "" && view[k] !== null && view[k] !== undefined) q.set(k, view[k]);
-    if (ui.exact) { q.set("ts", "0"); q.set("tt", "0"); }
+    if (ui.exact) { q.set("ts", "0"); q.set("tt", "0"); if (q.has("psnr")) q.set("psnr", "inf"); }
     if (kind === "preview") {
       q.set("w", Math.max(8, Math.round(view.w / PREVIEW_FACTOR)));
       q.set("h", Math.max(8, Math.round(view.h / PREVIEW_FACTOR)));
@@ -291,21 +293,35 @@
 
   // The step and, when a tolerance is on, how far the frame may be from the exact one.
   let measured = null;             // the latest error answer
+  // The predicted PSNR of a frame, and the measured one once known.
+  function qualityText(m, e) {
+    const predicted = m.predicted_psnr === null || m.predicted_psnr === undefined ? null : Number(m.predicted_psnr);
+    const shown = predicted === null ? "" : (Number.isFinite(predicted) ? `predicted ${fmt(predicted)} dB` : "");
+    const got = e ? (e.psnr_db === null ? "measured: identical to exact" : `measured ${fmt(e.psnr_db)} dB`) : "measuring";
+    return [shown, got].filter(Boolean).join(" · ");
+  }
+
   function stepLabel(m, key) {
     const el = $("ov-step");
     el.textContent = `step ${m.t} / ${info.steps - 1}${physicalTime(m.t)}  `;
     const tol = document.createElement("span");
+    const e = measured && measured.key === key ? measured : null;
     if (!toleranceOn(m)) {
-      tol.textContent = "exact";
+      tol.textContent = m.psnr !== null && m.psnr !== undefined && !m.targets && Number.isFinite(Number(m.psnr))
+        ? "exact (this store has no value summaries for a PSNR target: rebuild it)" : "exact";
+    } else if (m.psnr !== null && m.psnr !== undefined) {
+      tol.className = "warn";
+      const target = m.drag_ms ? `within ${fmt(m.drag_ms, 0)} ms` : `target ${fmt(m.psnr, 0)} dB`;
+      tol.textContent = `${target}: ${qualityText(m, m.preview ? null : e)}`;
     } else {
       tol.className = "warn";
-      const e = measured && measured.key === key ? measured : null;
-      const psnr = e ? (e.psnr_db === null ? "identical to exact" : `PSNR ${fmt(e.psnr_db)} dB`) : "error being measured";
       const ts = Number(m.spatial_tol) > 0 ? `ts ${m.spatial_tol} ` : "";
       const tt = Number(m.temporal_tol) > 0 ? `tt ${m.temporal_tol} ` : "";
-      tol.textContent = `${ts}${tt}${psnr}`;
+      const colour = m.error === "colour" ? "(colour) " : "";
+      tol.textContent = `${ts}${tt}${colour}${qualityText(m, e)}`;
     }
     el.append(tol);
+    $("quality-figures").textContent = toleranceOn(m) && !m.preview ? qualityText(m, e) : "";
   }
 
   // The triad goes to the right-hand corner where the frame shows less of the volume.
@@ -413,6 +429,7 @@
     syncTime();
     $("fps").value = ui.fps;
     for (const k of ["ts", "tt"]) { $(k).value = view[k]; $(`${k}-num`).value = view[k]; }
+    syncQuality();
     $("exact").checked = ui.exact;
     $("cmap").value = view.cmap;
     $("scale").value = view.scale;
@@ -428,6 +445,18 @@
     $("slice-axis").value = ui.sliceAxis;
     $("slice-show").checked = ui.sliceShow;
     syncSlice();
+  }
+
+  // The quality slider: 20 to 60 dB, its right end (61) the exact frame; empty when the
+  // tolerances decide.
+  function syncQuality() {
+    const exact = view.psnr === "inf";
+    $("psnr").disabled = !info.targets;
+    $("psnr").value = exact || view.psnr === "" ? 61 : Number(view.psnr);
+    $("psnr-num").textContent = !info.targets ? "needs a rebuilt store" : view.psnr === "" ? "tolerances"
+      : exact ? "exact" : `${view.psnr} dB`;
+    $("drag-ms").value = view.ms;
+    $("err").value = view.err || "data";
   }
 
   function syncCamera() {
@@ -457,9 +486,24 @@
     $("time").addEventListener("input", () => { view.t = Number($("time").value); syncTime(); want("full"); wantSlice(); });
     $("fps").addEventListener("change", () => { ui.fps = clampInt($("fps").value, 1, 60, 10); $("fps").value = ui.fps; updateUrl(); });
     for (const k of ["ts", "tt"]) {
-      $(k).addEventListener("input", () => { view[k] = $(k).value; $(`${k}-num`).value = view[k]; want("full"); });
-      $(`${k}-num`).addEventListener("change", () => { view[k] = $(`${k}-num`).value; $(k).value = view[k]; want("full"); });
+      // A tolerance turns the quality target off: the two do not mix.
+      const set = (v) => { view[k] = v; view.psnr = ""; $(k).value = v; $(`${k}-num`).value = v; syncQuality(); want("full"); };
+      $(k).addEventListener("input", () => set($(k).value));
+      $(`${k}-num`).addEventListener("change", () => set($(`${k}-num`).value));
     }
+    $("psnr").addEventListener("input", () => {
+      const v = Number($("psnr").value);
+      view.psnr = v >= 61 ? "inf" : String(v);
+      view.ts = "0"; view.tt = "0";
+      for (const k of ["ts", "tt"]) { $(k).value = 0; $(`${k}-num`).value = 0; }
+      syncQuality(); want("full");
+    });
+    $("drag-ms").addEventListener("change", () => {
+      const v = Number($("drag-ms").value);
+      view.ms = v >= 1 && v <= 10000 ? String(v) : view.ms;
+      syncQuality();
+    });
+    $("err").addEventListener("change", () => { view.err = $("err").value; want("full"); });
     $("exact").addEventListener("change", () => { ui.exact = $("exact").checked; want("full"); });
     $("cmap").addEventListener("change", () => {
       view.cmap = $("cmap").value;

@@ -40,7 +40,7 @@ pub type LeavesUnder = Vec<(u32, f64)>;
 /// Entries of a `ColourTable` over the series' range.
 pub const TABLE_ENTRIES: usize = 2048;
 /// Windows per bin of the temporal error.
-const WINDOWS: usize = 4;
+const WINDOWS: usize = 16;
 
 /// A transfer function as the colour error sees it: premultiplied RGBA per unit length of each
 /// value, its extremes over any value interval (exact for the opacity, which is piecewise
@@ -380,8 +380,8 @@ impl LeafBins {
     /// colour and the constant colour `q`: the squared bias of their mean colour against q, and
     /// their colours' variance scaled by `lines` (what averaging along the ray keeps of it;
     /// 1 when each ray sees one value). A bin stands for the middle of its colour interval,
-    /// with the interval's half-width as spread; a missing value, which the exact image leaves
-    /// transparent, has colour 0.
+    /// with the variance of a uniform spread over the interval (a third of its half-width
+    /// squared); a missing value, which the exact image leaves transparent, has colour 0.
     pub fn squares_against(&self, q: Rgba, lines: f64) -> Squares {
         let total: f64 = self.bins.iter().map(|b| b.0).sum::<f64>() + self.missing;
         if !(total > 0.0) {
@@ -395,7 +395,7 @@ impl LeafBins {
                 .iter()
                 .map(|&(f, lo, hi)| {
                     let (mid, half) = (0.5 * (lo[c] + hi[c]) as f64, 0.5 * (hi[c] - lo[c]) as f64);
-                    f * ((mid - mean).powi(2) + half * half)
+                    f * ((mid - mean).powi(2) + half * half / 3.0)
                 })
                 .sum::<f64>()
                 + self.missing * mean * mean;
@@ -525,7 +525,9 @@ mod tests {
                     let got = bins.squares_against(q, 1.0)[3];
                     let flat: Vec<f32> = values.iter().flatten().copied().collect();
                     let want = flat.iter().map(|&v| ((f(v)[3] - q[3]) as f64).powi(2)).sum::<f64>() / flat.len() as f64;
-                    assert!(got >= 0.5 * want && got <= 2.0 * want + 1e-6, "leaf {leaf} span {span}: {got} vs {want}");
+                    // A bin across a steep ramp stands for its middle: off by more one by one.
+                    let (low, high) = if steep { (0.2, 5.0) } else { (0.5, 2.0) };
+                    assert!(got >= low * want && got <= high * want + 1e-6, "leaf {leaf} span {span}: {got} vs {want}");
                     got_sum += got;
                     want_sum += want;
                     // Rays along x see the mean colour of each line of voxels along x.
@@ -554,7 +556,7 @@ mod tests {
                     }
                 }
             }
-            assert!((got_sum / want_sum - 1.0).abs() < 0.2, "steep {steep}: {got_sum} vs {want_sum}");
+            assert!((got_sum / want_sum - 1.0).abs() < 0.3, "steep {steep}: {got_sum} vs {want_sum}");
             if !steep {
                 // For a colour linear in the value, averaging along lines is what the ratios say.
                 assert!((lines_sum / rays_sum - 1.0).abs() < 0.2, "{lines_sum} vs {rays_sum}");

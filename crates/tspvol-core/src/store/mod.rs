@@ -40,6 +40,7 @@ mod file;
 mod lifecycle;
 pub mod parts;
 mod storage;
+mod summary;
 mod verify;
 mod writer;
 
@@ -64,10 +65,11 @@ use codec::LittleEndian;
 
 pub const FORMAT: &str = "tspvol";
 /// The format version this tspvol writes.
-pub const FORMAT_VERSION: u64 = 1;
+pub const FORMAT_VERSION: u64 = 2;
 /// The format versions this tspvol reads. A new version says here what it adds (`open` reads
-/// the tables of the version it finds), so that stores of the older ones keep opening.
-pub const READABLE_VERSIONS: std::ops::RangeInclusive<u64> = 1..=1;
+/// the tables of the version it finds), so that stores of the older ones keep opening:
+/// - 2 adds the value summaries of the colour error (`summary.rs`).
+pub const READABLE_VERSIONS: std::ops::RangeInclusive<u64> = 1..=2;
 
 /// The largest group `zarr.json`: the metadata with a physical time per step (`MAX_STEPS` of
 /// them) and a description of the input.
@@ -143,6 +145,9 @@ fn write_tables(path: &Location, fs: &Writable, tree: &Tree, brick_hash: Vec<u64
     put(&STATS, write_table(path, fs, &STATS, vec![n, spans, 5], stats)?);
     put(&PADDED_RANGE, write_table(path, fs, &PADDED_RANGE, vec![leaves, steps, 2], ranges)?);
     put(&BRICK_HASH, write_table(path, fs, &BRICK_HASH, vec![leaves, steps], brick_hash)?);
+    if let Some(s) = &tree.summary {
+        summary::write(path, fs, s, &tree.time, &mut hashes)?;
+    }
     Ok(hashes)
 }
 
@@ -494,6 +499,7 @@ fn write_metadata(
         "brick": tree.brick,
         "metric": tree.metric.name(),
         "value_range": tree.value_range,
+        "summary": tree.summary.as_ref().map(summary::metadata),
         "layout": "bricks[leaf, t, k, j, i] = voxel (x0 - 1 + i, y0 - 1 + j, z0 - 1 + k) of step t, \
                    with leaf = nodes[n, 2] and [x0, x1) ... = nodes[n, 3:9] for leaf nodes; see docs/store.md",
     });
@@ -641,19 +647,26 @@ fn recorded_hashes(meta: &Value, path: &Location) -> Result<Option<(u64, Vec<u64
         }
         return Ok(None);
     };
-    let bad = |what: String| Error::Store(format!("{}: metadata \"hashes\" {what}", path));
     if hashes.get("algorithm").and_then(Value::as_str) != Some(codec::HASH_NAME) {
-        return Err(bad(format!("must name the algorithm {:?}", codec::HASH_NAME)));
+        return Err(Error::Store(format!(
+            "{}: metadata \"hashes\" must name the algorithm {:?}",
+            path,
+            codec::HASH_NAME
+        )));
     }
-    let hash = |name: &str| {
-        let text = hashes.get(name).and_then(Value::as_str).unwrap_or("");
-        u64::from_str_radix(text, 16)
-            .ok()
-            .filter(|_| text.len() == 16 && text.bytes().all(|b| b.is_ascii_hexdigit()))
-            .ok_or_else(|| bad(format!("has no hash of {name} (16 hexadecimal digits)")))
-    };
-    let tables = TABLES.iter().map(|t| hash(t.name)).collect::<Result<Vec<u64>>>()?;
-    Ok(Some((hash("metadata")?, tables)))
+    let tables = TABLES.iter().map(|t| table_hash(hashes, path, t.name)).collect::<Result<Vec<u64>>>()?;
+    Ok(Some((table_hash(hashes, path, "metadata")?, tables)))
+}
+
+/// The content hash that the metadata's `hashes` record for `name`.
+fn table_hash(hashes: &Value, path: &Location, name: &str) -> Result<u64> {
+    let text = hashes.get(name).and_then(Value::as_str).unwrap_or("");
+    u64::from_str_radix(text, 16)
+        .ok()
+        .filter(|_| text.len() == 16 && text.bytes().all(|b| b.is_ascii_hexdigit()))
+        .ok_or_else(|| {
+            Error::Store(format!("{}: metadata \"hashes\" has no hash of {name} (16 hexadecimal digits)", path))
+        })
 }
 
 /// A positive integer no larger than `max` from the metadata (JSON numbers such as 1e300 or
@@ -697,8 +710,10 @@ pub fn open_at(path: &Location) -> Result<(Tree, StoreSource, Value)> {
     let version = field(&meta, path, "format_version")?.as_u64().unwrap_or(0);
     if !READABLE_VERSIONS.contains(&version) {
         return Err(Error::Store(format!(
-            "{}: store format version {version}; this tspvol reads version {}",
-            path, FORMAT_VERSION
+            "{}: store format version {version}; this tspvol reads versions {} to {}",
+            path,
+            READABLE_VERSIONS.start(),
+            READABLE_VERSIONS.end()
         )));
     }
     if meta.get("complete").and_then(Value::as_bool) != Some(true) {
@@ -822,6 +837,12 @@ pub fn open_at(path: &Location) -> Result<(Tree, StoreSource, Value)> {
             }
         }
     }
+    let summary = if version >= summary::SINCE_VERSION {
+        let range = [range[0] as f32, range[1] as f32];
+        Some(summary::read(path, &meta, &time, &octree.leaves, &stats, range)?)
+    } else {
+        None
+    };
     // Last, so that the checks above name what an edit broke when they can: any other edit of
     // the metadata (spacing, origin, times, ...) is found here.
     if let Some((recorded, _)) = &hashes {
@@ -846,6 +867,7 @@ pub fn open_at(path: &Location) -> Result<(Tree, StoreSource, Value)> {
         stats,
         padded_range: padded_range.clone(),
         value_range: [range[0] as f32, range[1] as f32],
+        summary,
     };
     let layout = tree.octree.layout();
     let source = StoreSource {
@@ -910,7 +932,9 @@ mod tests {
             assert_eq!(tree.stats, memory.stats);
             assert_eq!(tree.padded_range, memory.padded_range);
             assert_eq!(tree.value_range, memory.value_range);
+            assert_eq!(tree.summary, memory.summary);
         }
+        assert_eq!(meta["format_version"], 2);
         assert_eq!(source.layout(), &memory.octree.layout());
         let from_memory = StepBricks::new(s.clone(), memory.octree.layout()).unwrap();
         for leaf in 0..memory.octree.leaves.len() {
@@ -927,6 +951,19 @@ mod tests {
         assert!(matches!(source.brick(0, 4), Err(Error::StepOutOfRange { step: 4, steps: 4 })));
         assert!(source.brick(memory.octree.leaves.len(), 0).is_err());
         std::fs::remove_dir_all(&path).unwrap();
+    }
+
+    #[test]
+    fn a_version_1_store_opens_without_summaries() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/data/store_v1.tsp");
+        let (tree, source, meta) = open(&path).unwrap();
+        assert_eq!(meta["format_version"], 1);
+        assert!(tree.summary.is_none());
+        assert_eq!((tree.steps, tree.grid.dims), (5, [13, 11, 9]));
+        assert!(source.brick(0, 4).is_ok());
+        let table = crate::tsp::colour::ColourTable::new(Arc::new(|_| [0.0; 4]), tree.value_range, &[]);
+        let err = crate::tsp::colour::ColourErrors::new(Arc::new(tree), table).err().expect("no summaries").to_string();
+        assert!(err.contains("format version 1") && err.contains("rebuild"), "{err}");
     }
 
     #[test]

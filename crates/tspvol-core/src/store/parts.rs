@@ -169,7 +169,7 @@ pub fn leaf_statistics(
     let time = TimeTree::new(steps);
     leaves
         .par_iter()
-        .map(|&leaf| crate::tsp::build::leaf_statistics(&source, leaf, options.metric, value_range, &time))
+        .map(|&leaf| crate::tsp::build::leaf_statistics(&source, leaf, options, value_range, &time))
         .collect()
 }
 

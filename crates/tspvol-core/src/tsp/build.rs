@@ -22,6 +22,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use rayon::prelude::*;
 
 use super::octree::TreeSize;
+use super::summary::{bins_for_brick, Lattice, LeafSummary, LeafTables, Summary};
 use super::{Metric, Octree, SpanStats, TimeTree, Tree};
 use crate::brick::{Brick, BrickSink, BrickSource, Layout, MemoryBricks, GHOST_HI, GHOST_LO};
 use crate::error::{Error, Result};
@@ -245,7 +246,7 @@ fn statistics(
     let leaves: Vec<LeafStats> = (0..total)
         .into_par_iter()
         .map(|leaf| {
-            let result = leaf_statistics(source, leaf, options.metric, value_range, &time);
+            let result = leaf_statistics(source, leaf, options, value_range, &time);
             progress(done.fetch_add(1, Ordering::Relaxed) + 1, total);
             result
         })
@@ -259,15 +260,16 @@ fn statistics(
 pub fn leaf_statistics(
     source: &dyn BrickSource,
     leaf: usize,
-    metric: Metric,
+    options: BuildOptions,
     value_range: [f32; 2],
     time: &TimeTree,
 ) -> Result<LeafStats> {
-    source.layout().leaf(leaf)?;
+    let own = source.layout().leaf(leaf)?.own_dims();
     if time.span(0).steps() != source.steps() {
         return Err(Error::Shape("the time tree does not span the brick source's steps".into()));
     }
-    LeafPass::new(source, leaf, metric, metric_range(value_range), time).run()
+    let summary = LeafSummary::new(bins_for_brick(options.brick), Lattice::new(value_range), time, own);
+    LeafPass::new(source, leaf, options.metric, metric_range(value_range), time, summary).run()
 }
 
 /// The tree from the statistics of every leaf (`leaf_statistics`, in leaf order): the upward
@@ -285,7 +287,8 @@ pub fn merge_statistics(
     let time = TimeTree::new(steps);
     let total = octree.leaves.len();
     let spans = time.len();
-    if leaves.len() != total || leaves.iter().any(|l| !l.fits(spans, steps)) {
+    let (bins, lattice) = (bins_for_brick(options.brick), Lattice::new(value_range));
+    if leaves.len() != total || leaves.iter().any(|l| !l.fits(spans, steps, bins)) {
         return Err(Error::Shape(format!(
             "the leaf statistics do not fit the tree: {} leaves given, the tree has {total} of {spans} spans and \
              {steps} steps",
@@ -300,7 +303,9 @@ pub fn merge_statistics(
     let mut temporal_sum = vec![0.0f64; nodes * spans];
     let mut temporal_voxels = vec![0.0f64; nodes * spans];
     let mut padded_range = vec![[0.0f32; 2]; total * steps];
+    let mut summaries = Vec::with_capacity(total);
     for (leaf, stats) in leaves.into_iter().enumerate() {
+        summaries.push(stats.summary);
         let id = octree.leaves[leaf] as usize;
         moments[id * spans..(id + 1) * spans].copy_from_slice(&stats.moments);
         temporal_sum[id * spans..(id + 1) * spans].copy_from_slice(&stats.temporal_sum);
@@ -319,6 +324,7 @@ pub fn merge_statistics(
         }
     }
 
+    let summary = Summary::assemble(bins, lattice, &time, summaries);
     let stats = (0..nodes * spans)
         .map(|i| {
             let m = &moments[i];
@@ -351,6 +357,7 @@ pub fn merge_statistics(
         stats,
         padded_range,
         value_range,
+        summary: Some(summary),
     })
 }
 
@@ -364,14 +371,18 @@ pub struct LeafStats {
     pub temporal_voxels: Vec<f64>,
     /// Per step: the finite range of the padded brick.
     pub padded_range: Vec<[f32; 2]>,
+    /// The leaf's rows of the value summaries' tables.
+    pub summary: LeafTables,
 }
 
 impl LeafStats {
-    fn fits(&self, spans: usize, steps: usize) -> bool {
+    fn fits(&self, spans: usize, steps: usize, bins: usize) -> bool {
+        let t = &self.summary;
         self.moments.len() == spans
             && self.temporal_sum.len() == spans
             && self.temporal_voxels.len() == spans
             && self.padded_range.len() == steps
+            && [t.place.len(), t.counts.len(), t.deviation.len(), t.lines.len()] == LeafTables::lengths(bins, steps)
     }
 
     /// Values per span in `to_values`: the five moments, the temporal sum and voxel count.
@@ -379,26 +390,70 @@ impl LeafStats {
 
     /// The statistics as one float64 array (every value exactly; for sending to another
     /// process): per span count, mean, m2, min, max, temporal sum, temporal voxels; then per
-    /// step the padded range.
+    /// step the padded range; then the summary's bins per (leaf, span) and its four tables.
     pub fn to_values(&self) -> Vec<f64> {
-        let mut out = Vec::with_capacity(self.moments.len() * Self::PER_SPAN + self.padded_range.len() * 2);
+        let t = &self.summary;
+        let mut out = Vec::with_capacity(
+            self.moments.len() * Self::PER_SPAN
+                + self.padded_range.len() * 2
+                + 1
+                + t.place.len()
+                + t.counts.len()
+                + t.deviation.len()
+                + t.lines.len(),
+        );
         for (s, m) in self.moments.iter().enumerate() {
             out.extend([m.count, m.mean, m.m2, m.min, m.max, self.temporal_sum[s], self.temporal_voxels[s]]);
         }
         out.extend(self.padded_range.iter().flat_map(|r| r.map(|v| v as f64)));
+        let bins = t.counts.len() / self.moments.len().max(1) - 1;
+        out.push(bins as f64);
+        out.extend(t.place.iter().map(|&v| v as f64));
+        out.extend(t.counts.iter().map(|&v| v as f64));
+        out.extend(t.deviation.iter().map(|&v| v as f64));
+        out.extend(t.lines.iter().map(|&v| v as f64));
         out
     }
 
     /// The statistics of `to_values` for a series of `steps` steps.
     pub fn from_values(values: &[f64], steps: usize) -> Result<LeafStats> {
-        let spans = 2 * steps - 1;
-        if steps == 0 || values.len() != spans * Self::PER_SPAN + steps * 2 {
-            return Err(Error::Shape(format!(
-                "leaf statistics of {} values do not fit a series of {steps} steps",
-                values.len()
-            )));
+        let misfit = || {
+            Error::Shape(format!("leaf statistics of {} values do not fit a series of {steps} steps", values.len()))
+        };
+        if steps == 0 {
+            return Err(misfit());
         }
-        let (per_span, ranges) = values.split_at(spans * Self::PER_SPAN);
+        let spans = 2 * steps - 1;
+        let fixed = spans * Self::PER_SPAN + steps * 2;
+        let bins = match values.get(fixed) {
+            Some(&b) if b >= 1.0 && b <= 1024.0 && b.fract() == 0.0 => b as usize,
+            _ => return Err(misfit()),
+        };
+        let lengths = LeafTables::lengths(bins, steps);
+        if values.len() != fixed + 1 + lengths.iter().sum::<usize>() {
+            return Err(misfit());
+        }
+        let (per_span, rest) = values.split_at(spans * Self::PER_SPAN);
+        let (ranges, rest) = rest.split_at(steps * 2);
+        let rest = &rest[1..];
+        let (place, rest) = rest.split_at(lengths[0]);
+        let (counts, rest) = rest.split_at(lengths[1]);
+        let (deviation, lines) = rest.split_at(lengths[2]);
+        // Each entry an integer of its table's type, else the values were not `to_values`'.
+        let whole = |v: &[f64], max: f64| v.iter().all(|&x| x >= 0.0 && x <= max && x.fract() == 0.0);
+        if !(whole(place, u32::MAX as f64)
+            && whole(counts, u16::MAX as f64)
+            && whole(deviation, u16::MAX as f64)
+            && whole(lines, u8::MAX as f64))
+        {
+            return Err(misfit());
+        }
+        let summary = LeafTables {
+            place: place.iter().map(|&v| v as u32).collect(),
+            counts: counts.iter().map(|&v| v as u16).collect(),
+            deviation: deviation.iter().map(|&v| v as u16).collect(),
+            lines: lines.iter().map(|&v| v as u8).collect(),
+        };
         let rows = per_span.chunks_exact(Self::PER_SPAN);
         Ok(LeafStats {
             moments: rows
@@ -408,6 +463,7 @@ impl LeafStats {
             temporal_sum: rows.clone().map(|r| r[5]).collect(),
             temporal_voxels: rows.map(|r| r[6]).collect(),
             padded_range: ranges.chunks_exact(2).map(|r| [r[0] as f32, r[1] as f32]).collect(),
+            summary,
         })
     }
 }
@@ -426,23 +482,33 @@ struct LeafPass<'a> {
     range: f64,
     time: &'a TimeTree,
     out: LeafStats,
+    summary: LeafSummary,
     spare: Vec<VoxelMoments>,
 }
 
 impl<'a> LeafPass<'a> {
-    fn new(source: &'a dyn BrickSource, leaf: usize, metric: Metric, range: f64, time: &'a TimeTree) -> Self {
+    fn new(
+        source: &'a dyn BrickSource,
+        leaf: usize,
+        metric: Metric,
+        range: f64,
+        time: &'a TimeTree,
+        summary: LeafSummary,
+    ) -> Self {
         let out = LeafStats {
             moments: vec![Moments::EMPTY; time.len()],
             temporal_sum: vec![0.0; time.len()],
             temporal_voxels: vec![0.0; time.len()],
             padded_range: vec![[0.0; 2]; source.steps()],
+            summary: LeafTables::default(),
         };
         let own = source.layout().leaves[leaf].own_dims();
-        LeafPass { source, leaf, own, metric, range, time, out, spare: Vec::new() }
+        LeafPass { source, leaf, own, metric, range, time, out, summary, spare: Vec::new() }
     }
 
     fn run(mut self) -> Result<LeafStats> {
         self.span(0)?;
+        self.out.summary = self.summary.into_tables();
         Ok(self.out)
     }
 
@@ -488,6 +554,8 @@ impl<'a> LeafPass<'a> {
         self.out.temporal_sum[s] = temporal_sum;
         self.out.temporal_voxels[s] = temporal_voxels;
         self.out.moments[s] = self.out.moments[left].merge(&self.out.moments[right]);
+        let m = self.out.moments[s];
+        self.summary.span(s, (left, right), span.steps(), &m, &acc.mean, &acc.m2, &acc.count);
         Ok(acc)
     }
 
@@ -522,6 +590,8 @@ impl<'a> LeafPass<'a> {
             );
         self.out.temporal_sum[s] = 0.0;
         self.out.temporal_voxels[s] = finite;
+        let m = self.out.moments[s];
+        self.summary.step(s, &moments.mean, &moments.count, &m);
         Ok(moments)
     }
 }

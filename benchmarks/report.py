@@ -9,7 +9,10 @@ from pathlib import Path
 from common import ROOT, fmt_flip, fmt_psnr
 from peers import PEERS
 from tables import DATASETS
+import distributed
 import out_of_core
+import quality
+import speed
 import viewer
 
 DIFFERENCES = [
@@ -467,6 +470,14 @@ def write(results: dict, path: Path) -> None:
         lines += out_of_core.markdown(results["out_of_core"])
     if "viewer" in results:
         lines += viewer.markdown(results["viewer"])
+    if "speed" in results:
+        lines += speed.markdown(results["speed"]).splitlines() + [""]
+    if "quality" in results:
+        q = dict(results["quality"])
+        q["plots"] = {k: _link(v) for k, v in q.get("plots", {}).items()}
+        lines += quality.markdown(q).splitlines() + [""]
+    if "distributed" in results:
+        lines += distributed.markdown(results["distributed"]).splitlines() + [""]
 
     lines += ["## The paper's tables", "",
               f"Shen, Chiang and Ma (1999), section 4, on the built-in data sets at {sizes}, 300 x 300 (the paper's "

@@ -6,11 +6,16 @@
   animation, images saved beside ours (``peers.py``; peers from ``make bench-peers``);
 - the paper's tables on the three built-in data sets (``tables.py``) and, when
   ``make bench-data`` has cached it, on PyClaw's shock-bubble simulation (``simdata.py``);
-- speed-up against image error for both tolerances (``sweep.py``).
+- speed-up against image error for both tolerances (``sweep.py``);
+- speed where scientists look: sparse and shaded frames, the dense frame, a 512^3 step and
+  reused frames, beside VTK (``speed.py``);
+- quality targets against fixed tolerances of the three metrics (``quality.py``);
+- a build and frames on a Dask cluster of 1 and 2 workers, and a model of larger clusters
+  (``distributed.py``; ``--no-distributed`` skips it).
 
 Writes ``benchmarks/results/latest.json`` (and PNGs beside it) and regenerates ``BENCHMARKS.md``.
 
-    python benchmarks/run.py            # full run (paper sizes; about 10 minutes on 2 cores)
+    python benchmarks/run.py            # full run (paper sizes; about an hour on 2 cores)
     python benchmarks/run.py --quick    # small sizes, no peers, a smoke run (results/quick.*)
 """
 
@@ -29,9 +34,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import tspvol  # noqa: E402
 
 import ceiling  # noqa: E402
+import distributed  # noqa: E402
 import peers  # noqa: E402
+import quality  # noqa: E402
 import report  # noqa: E402
 import simdata  # noqa: E402
+import speed  # noqa: E402
 import sweep  # noqa: E402
 import tables  # noqa: E402
 import out_of_core  # noqa: E402
@@ -83,10 +91,13 @@ def main() -> None:
     ap.add_argument("--markdown", type=Path, default=None,
                     help="where to write the report (default BENCHMARKS.md, or results/quick.md with --quick)")
     ap.add_argument("--no-peers", action="store_true", help="skip VTK and yt even if installed")
+    ap.add_argument("--no-distributed", action="store_true", help="skip the Dask cluster section (about 15 minutes)")
     args = ap.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
-    command = "python benchmarks/run.py" + (" --quick" if args.quick else "") + (" --no-peers" if args.no_peers else "")
+    command = "python benchmarks/run.py" + "".join(
+        f" --{flag}" for flag, on in (("quick", args.quick), ("no-peers", args.no_peers),
+                                      ("no-distributed", args.no_distributed)) if on)
     results: dict = {"date": dt.date.today().isoformat(), "started": dt.datetime.now().astimezone().isoformat(timespec="minutes"),
                      "source": source(), "machine": machine(), "tspvol": getattr(tspvol, "__version__", "?"),
                      "load_start": load_average(), "quick": args.quick, "datasets": {}}
@@ -131,6 +142,18 @@ def main() -> None:
 
     log("viewer: playback")
     results["viewer"] = viewer.playback(args.quick)
+
+    log("speed: sparse, shaded, dense, large and reused frames")
+    results["speed"] = speed.run(args.quick)
+    log("quality: targets against fixed tolerances")
+    results["quality"] = quality.run(args.quick, log)
+    prefix = "quick_" if args.quick else ""
+    results["quality"]["plots"] = {k: str(Path(v).resolve()) for k, v in quality.plot(results["quality"], args.out, prefix).items()}
+    if args.no_distributed:
+        results["distributed"] = {"skipped": "run with --no-distributed"}
+    else:
+        log("distributed: a LocalCluster of 1 and 2 workers")
+        results["distributed"] = distributed.run(args.quick)
 
     results["seconds"] = time.perf_counter() - started
     results["load_end"] = load_average()

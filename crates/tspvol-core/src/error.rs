@@ -28,6 +28,8 @@ pub enum Error {
     Store(String),
     /// A file or store that does not exist.
     NotFound(String),
+    /// Work stopped because its cancellation token was set (`cancel::Cancel`).
+    Interrupted,
 }
 
 pub type Result<T> = std::result::Result<T, Error>;
@@ -55,6 +57,7 @@ impl fmt::Display for Error {
             Error::Camera(m) => write!(f, "camera: {m}"),
             Error::Store(m) => write!(f, "{m}"),
             Error::NotFound(m) => write!(f, "{m}"),
+            Error::Interrupted => write!(f, "interrupted"),
         }
     }
 }

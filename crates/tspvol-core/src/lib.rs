@@ -9,8 +9,11 @@
 //!   traversal;
 //! - `store`: the on-disk format (Zarr v3), its writer and its atomic lifecycle;
 //! - `render`: camera, transfer function, ray caster, compositor, reference renderer, caches.
+//!
+//! Beside them, used by any: `error`, `stats` and `cancel` (the token that stops long work).
 
 pub mod brick;
+pub mod cancel;
 pub mod error;
 pub mod render;
 pub mod stats;
@@ -18,6 +21,7 @@ pub mod store;
 pub mod tsp;
 pub mod volume;
 
+pub use cancel::Cancel;
 pub use error::{Error, Result};
 
 #[cfg(test)]

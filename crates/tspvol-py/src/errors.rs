@@ -14,6 +14,8 @@ pub fn to_py(err: Error) -> PyErr {
         Error::Camera(_) => "CameraError",
         Error::Store(_) => "StoreError",
         Error::NotFound(_) => "StoreNotFoundError",
+        // Work stopped by Ctrl-C (or by a cancel from Python) is Python's own interruption.
+        Error::Interrupted => return pyo3::exceptions::PyKeyboardInterrupt::new_err(err.to_string()),
     };
     let message = err.to_string();
     Python::attach(|py| {

@@ -1,9 +1,12 @@
-//! The Python binding of tspvol-core: converts arrays, releases the GIL around long work, maps
-//! errors (in `errors.rs`, nowhere else). The API people call lives in `python/tspvol`.
+//! The Python binding of tspvol-core: converts arrays, releases the GIL around long work (and
+//! lets Ctrl-C stop it: `interruptible`), maps errors (in `errors.rs`, nowhere else). The API
+//! people call lives in `python/tspvol`.
 
 mod errors;
 
-use std::sync::Arc;
+use std::sync::mpsc::{self, RecvTimeoutError};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
 
 use numpy::{IntoPyArray, PyArrayMethods, PyReadonlyArray2, PyReadonlyArrayDyn, PyUntypedArrayMethods};
 use pyo3::prelude::*;
@@ -20,8 +23,51 @@ use tspvol_core::tsp::build::{BuildOptions, LeafStats, MemoryWriter};
 use tspvol_core::tsp::colour::ColourErrors;
 use tspvol_core::tsp::{Metric, Tree, ViewOrder};
 use tspvol_core::volume::Grid;
+use tspvol_core::Cancel;
 
 use errors::to_py;
+
+/// How often a thread waiting on long work looks for a signal (Ctrl-C).
+const SIGNAL_POLL: Duration = Duration::from_millis(50);
+
+/// Runs `work` (which reads `cancel`) on a thread of its own while this thread, without the
+/// GIL, waits for it and every `SIGNAL_POLL` takes the GIL to run Python's signal handlers. When
+/// a handler raises (Ctrl-C: KeyboardInterrupt), `cancel` is set, the work is waited for (it
+/// stops within one unit: see `tspvol_core::cancel`) and the handler's exception is returned.
+/// Without it, a signal would wait until the work returned by itself.
+fn interruptible<T: Send>(
+    py: Python<'_>,
+    cancel: &Cancel,
+    work: impl FnOnce() -> tspvol_core::Result<T> + Send,
+) -> PyResult<T> {
+    let outcome = py.detach(|| {
+        std::thread::scope(|scope| {
+            let (done, finished) = mpsc::channel();
+            let worker = scope.spawn(move || {
+                let _ = done.send(work());
+            });
+            loop {
+                match finished.recv_timeout(SIGNAL_POLL) {
+                    Ok(result) => return Ok(result),
+                    Err(RecvTimeoutError::Timeout) => {
+                        if let Err(signal) = Python::attach(|py| py.check_signals()) {
+                            cancel.set();
+                            // The work's own result (an error, or what it finished before it
+                            // saw the token) gives way to the signal's exception.
+                            let _ = finished.recv();
+                            return Err(signal);
+                        }
+                    }
+                    Err(RecvTimeoutError::Disconnected) => match worker.join() {
+                        Err(panic) => std::panic::resume_unwind(panic),
+                        Ok(()) => unreachable!("the worker sends its result before it returns"),
+                    },
+                }
+            }
+        })
+    })?;
+    outcome.map_err(to_py)
+}
 
 /// A built tree and the source of its voxels.
 #[pyclass(frozen, module = "tspvol._core")]
@@ -331,6 +377,8 @@ impl Writer {
 #[pyclass(module = "tspvol._core")]
 struct CoreTreeWriter {
     writer: Option<Writer>,
+    /// Set by Ctrl-C during `write_step` or `finish`: the build stops (`build` then aborts it).
+    cancel: Cancel,
 }
 
 impl CoreTreeWriter {
@@ -364,11 +412,23 @@ impl CoreTreeWriter {
                 Some(target) => StoreWriter::create_at(&target, grid, steps, options).map(Writer::Store),
             })
             .map_err(to_py)?;
-        Ok(CoreTreeWriter { writer: Some(writer) })
+        let cancel = Cancel::new();
+        let writer = match writer {
+            Writer::Memory(mut w) => {
+                w.set_cancel(cancel.clone());
+                Writer::Memory(w)
+            }
+            Writer::Store(mut w) => {
+                w.set_cancel(cancel.clone());
+                Writer::Store(w)
+            }
+        };
+        Ok(CoreTreeWriter { writer: Some(writer), cancel })
     }
 
     /// Writes step t from a C-contiguous float32 (nz, ny, nx) array.
     fn write_step(&mut self, py: Python<'_>, t: usize, values: PyReadonlyArrayDyn<'_, f32>) -> PyResult<()> {
+        let cancel = self.cancel.clone();
         let writer = self.writer()?;
         let shape = values.shape();
         let [nx, ny, nz] = writer.grid().dims;
@@ -380,7 +440,7 @@ impl CoreTreeWriter {
         let data = values.as_slice().map_err(|e| {
             to_py(tspvol_core::Error::parameter("step", format!("{t} is not a C-contiguous float32 array: {e}")))
         })?;
-        py.detach(|| writer.write_step(t, data)).map_err(to_py)
+        interruptible(py, &cancel, || writer.write_step(t, data))
     }
 
     /// Computes the statistics; a store also gets its tables and its metadata (the JSON object
@@ -397,12 +457,10 @@ impl CoreTreeWriter {
         let attributes: serde_json::Value = serde_json::from_str(attributes)
             .map_err(|e| to_py(tspvol_core::Error::parameter("store attributes", e.to_string())))?;
         let report = progress_callback(progress);
-        let (tree, source, meta): (_, Arc<dyn BrickSource>, _) = py
-            .detach(|| match writer {
-                Writer::Memory(w) => w.finish(&report).map(|(t, b)| (t, Arc::new(b) as _, serde_json::json!({}))),
-                Writer::Store(w) => w.finish(attributes, &report).map(|(t, s, m)| (t, Arc::new(s) as _, m)),
-            })
-            .map_err(to_py)?;
+        let (tree, source, meta): (_, Arc<dyn BrickSource>, _) = interruptible(py, &self.cancel, || match writer {
+            Writer::Memory(w) => w.finish(&report).map(|(t, b)| (t, Arc::new(b) as _, serde_json::json!({}))),
+            Writer::Store(w) => w.finish(attributes, &report).map(|(t, s, m)| (t, Arc::new(s) as _, m)),
+        })?;
         Ok((CoreTree { tree: Arc::new(tree), source }, meta.to_string()))
     }
 
@@ -855,6 +913,32 @@ fn repair_store(py: Python<'_>, path: std::path::PathBuf) -> PyResult<Vec<String
 #[pyclass(module = "tspvol._core")]
 struct CoreRenderer {
     renderer: Renderer,
+    /// The tokens of the renders running now (several threads may render at once): `cancel`
+    /// sets them all.
+    running: Mutex<Vec<Cancel>>,
+}
+
+/// A render's token, listed in `CoreRenderer::running` while it lives.
+struct Running<'a> {
+    list: &'a Mutex<Vec<Cancel>>,
+    cancel: Cancel,
+}
+
+impl<'a> Running<'a> {
+    fn new(list: &'a Mutex<Vec<Cancel>>) -> Running<'a> {
+        let cancel = Cancel::new();
+        list.lock().unwrap_or_else(|e| e.into_inner()).push(cancel.clone());
+        Running { list, cancel }
+    }
+}
+
+impl Drop for Running<'_> {
+    fn drop(&mut self) {
+        let mut list = self.list.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some(i) = list.iter().position(|c| c.same(&self.cancel)) {
+            list.swap_remove(i);
+        }
+    }
 }
 
 fn frame_to_py<'py>(py: Python<'py>, frame: Frame) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyDict>)> {
@@ -918,7 +1002,7 @@ impl CoreRenderer {
         let mut renderer =
             Renderer::new(tree.tree.clone(), tree.source.clone(), settings, memory_budget, threads).map_err(to_py)?;
         renderer.set_prefetch(prefetch);
-        Ok(CoreRenderer { renderer })
+        Ok(CoreRenderer { renderer, running: Mutex::new(Vec::new()) })
     }
 
     /// Replaces every pixel-changing setting at once; images made under other settings are dropped.
@@ -945,7 +1029,8 @@ impl CoreRenderer {
             (None, Some(ms)) => Quality::Ms(ms),
             (None, None) => Quality::Tolerances { spatial: spatial_tol, temporal: temporal_tol, colour },
         };
-        let frame = py.detach(|| self.renderer.render_for(t, quality)).map_err(to_py)?;
+        let run = Running::new(&self.running);
+        let frame = interruptible(py, &run.cancel, || self.renderer.render_cancellable(t, quality, &run.cancel))?;
         frame_to_py(py, frame)
     }
 
@@ -992,7 +1077,9 @@ impl CoreRenderer {
                 Ok(tspvol_core::tsp::Item { node: n, span: s as u32, a, b, kind })
             })
             .collect::<PyResult<Vec<_>>>()?;
-        let (image, stats) = py.detach(|| self.renderer.render_items(&items)).map_err(to_py)?;
+        let run = Running::new(&self.running);
+        let (image, stats) =
+            interruptible(py, &run.cancel, || self.renderer.render_items_cancellable(&items, &run.cancel))?;
         let (x0, y0, w, h) = (image.x0, image.y0, image.width, image.height);
         let pixels = image.pixels.into_flattened().into_pyarray(py).reshape([h, w, 4])?;
         Ok((x0, y0, pixels.into_any(), stats_to_py(py, &stats)?))
@@ -1027,7 +1114,8 @@ impl CoreRenderer {
     }
 
     fn render_reference<'py>(&self, py: Python<'py>, t: i64) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyDict>)> {
-        let frame = py.detach(|| self.renderer.render_reference(t)).map_err(to_py)?;
+        let run = Running::new(&self.running);
+        let frame = interruptible(py, &run.cancel, || self.renderer.render_reference_cancellable(t, &run.cancel))?;
         frame_to_py(py, frame)
     }
 
@@ -1058,6 +1146,14 @@ impl CoreRenderer {
 
     fn clear_cache(&self) {
         self.renderer.clear_cache()
+    }
+
+    /// Stops the renders of this renderer running now (from other threads): each raises
+    /// KeyboardInterrupt within a row of its work and keeps nothing half-made in the cache.
+    fn cancel(&self) {
+        for c in self.running.lock().unwrap_or_else(|e| e.into_inner()).iter() {
+            c.set();
+        }
     }
 }
 

@@ -11,6 +11,8 @@ use super::raycast::{March, OwnedBox};
 use super::settings::Mode;
 use super::transfer::{Classifier, Shading};
 use crate::brick::Brick;
+use crate::cancel::Cancel;
+use crate::error::Result;
 use crate::volume::Grid;
 
 pub struct ReferenceImage {
@@ -20,7 +22,8 @@ pub struct ReferenceImage {
     pub samples: u64,
 }
 
-/// Ray marches `whole`, the padded grid at one step (`Brick::whole`).
+/// Ray marches `whole`, the padded grid at one step (`Brick::whole`). Stops with
+/// `Error::Interrupted` once `cancel` is set (read once per row).
 #[allow(clippy::too_many_arguments)]
 pub fn render_reference(
     grid: &Grid,
@@ -31,7 +34,8 @@ pub fn render_reference(
     dt: f32,
     termination: f32,
     mode: Mode,
-) -> ReferenceImage {
+    cancel: &Cancel,
+) -> Result<ReferenceImage> {
     let bounds = OwnedBox::grid(grid.dims);
     let march = March {
         block: whole.block(),
@@ -53,6 +57,9 @@ pub fn render_reference(
         .enumerate()
         .map(|(y, row)| {
             let mut samples = 0;
+            if cancel.is_set() {
+                return 0;
+            }
             for (x, px) in row.iter_mut().enumerate() {
                 let ray = view.ray(x, y);
                 if let Some((k0, k1)) = bounds.samples(&ray, dt) {
@@ -65,5 +72,6 @@ pub fn render_reference(
             samples
         })
         .sum();
-    ReferenceImage { pixels, samples }
+    cancel.check()?;
+    Ok(ReferenceImage { pixels, samples })
 }

@@ -22,6 +22,7 @@ use super::settings::Mode;
 use super::transfer::{Classifier, Shading, TransferFunction};
 use crate::brick::cache::ByteLru;
 use crate::brick::{Brick, BrickSource};
+use crate::cancel::Cancel;
 use crate::error::{Error, Result};
 use crate::tsp::colour::check_summaries;
 use crate::tsp::plan::{self, Cache, Footprint, StepErrors};
@@ -250,6 +251,13 @@ impl Renderer {
 
     /// The frame at step `t` rendered for `quality` (`render::quality`).
     pub fn render_for(&self, t: i64, quality: Quality) -> Result<Frame> {
+        self.render_cancellable(t, quality, &Cancel::new())
+    }
+
+    /// `render_for` that stops with `Error::Interrupted` once `cancel` is set (read before each
+    /// item and each row pair of an item's image). A stopped frame leaves no image of it in
+    /// the cache (the bricks it read stay: they are whole).
+    pub fn render_cancellable(&self, t: i64, quality: Quality, cancel: &Cancel) -> Result<Frame> {
         let t = check_step(&self.tree, t)?;
         quality.check()?;
         if quality.colour() {
@@ -261,7 +269,7 @@ impl Renderer {
                 ));
             }
         }
-        let frame = self.install(|| self.render_frame(t, quality))?;
+        let frame = self.install(|| self.render_frame(t, quality, cancel))?;
         if let Some(prefetcher) = &self.prefetcher {
             let steps = [t + 1, t.wrapping_sub(1)].into_iter().filter(|&s| s < self.tree.steps).collect();
             let p = &self.prepared;
@@ -340,6 +348,11 @@ impl Renderer {
 
     /// The reference renderer's frame at step `t`.
     pub fn render_reference(&self, t: i64) -> Result<Frame> {
+        self.render_reference_cancellable(t, &Cancel::new())
+    }
+
+    /// `render_reference` that stops with `Error::Interrupted` once `cancel` is set (read per row).
+    pub fn render_reference_cancellable(&self, t: i64, cancel: &Cancel) -> Result<Frame> {
         let t = check_step(&self.tree, t)?;
         self.install(|| {
             let start = Instant::now();
@@ -354,7 +367,8 @@ impl Renderer {
                 p.dt,
                 p.termination,
                 self.settings.mode,
-            );
+                cancel,
+            )?;
             let image = match self.settings.mode {
                 Mode::Composite => straight_alpha(r.pixels),
                 Mode::Mip => mip_image(r.pixels, &p.classifier),
@@ -372,7 +386,7 @@ impl Renderer {
         })
     }
 
-    fn render_frame(&self, t: usize, quality: Quality) -> Result<Frame> {
+    fn render_frame(&self, t: usize, quality: Quality, cancel: &Cancel) -> Result<Frame> {
         let start = Instant::now();
         let p = &self.prepared;
         let Chosen { items, predicted, planned_ms, footprints } = self.choose(t, quality)?;
@@ -404,7 +418,7 @@ impl Renderer {
                 return Ok(Frame { width: p.view.width, height: p.view.height, image, stats });
             }
         }
-        let (images, rendered) = self.item_images(&visible, &keys, &mut stats)?;
+        let (images, rendered) = self.item_images(&visible, &keys, &mut stats, cancel)?;
         stats.render_ms = ms_since(render_start);
 
         let composite_start = Instant::now();
@@ -453,6 +467,7 @@ impl Renderer {
         visible: &[Item],
         keys: &[CacheKey],
         stats: &mut FrameStats,
+        cancel: &Cancel,
     ) -> Result<(Vec<Arc<Cached>>, Vec<(usize, f64)>)> {
         let mut images: Vec<Option<Arc<Cached>>> = {
             let mut cache = self.lock_cache();
@@ -464,8 +479,9 @@ impl Renderer {
         let rendered: Vec<(Arc<Cached>, f64)> = missing
             .par_iter()
             .map(|&i| {
+                cancel.check()?;
                 let began = Instant::now();
-                let image = self.render_item(&visible[i], &counters)?;
+                let image = self.render_item(&visible[i], &counters, cancel)?;
                 Ok((Arc::new(Cached::Image(image)), ms_since(began)))
             })
             .collect::<Result<_>>()?;
@@ -497,6 +513,12 @@ impl Renderer {
     /// frame (to float rounding, as compositing is regrouped). Its stats count the run's items,
     /// images, bricks and samples; `composite_ms` the run's own compositing.
     pub fn render_items(&self, items: &[Item]) -> Result<(PartialImage, FrameStats)> {
+        self.render_items_cancellable(items, &Cancel::new())
+    }
+
+    /// `render_items` that stops with `Error::Interrupted` once `cancel` is set, as
+    /// `render_cancellable` does.
+    pub fn render_items_cancellable(&self, items: &[Item], cancel: &Cancel) -> Result<(PartialImage, FrameStats)> {
         let tree = &self.tree;
         for item in items {
             let node = tree.octree.nodes.get(item.node as usize);
@@ -520,7 +542,7 @@ impl Renderer {
             let mut stats = FrameStats::default();
             let visible = self.visible(items.to_vec(), &mut stats);
             let keys: Vec<CacheKey> = visible.iter().map(|item| self.image_key(item)).collect();
-            let (images, _) = self.item_images(&visible, &keys, &mut stats)?;
+            let (images, _) = self.item_images(&visible, &keys, &mut stats, cancel)?;
             stats.render_ms = ms_since(start);
             let composite_start = Instant::now();
             let partials: Vec<&PartialImage> = images.iter().map(|c| image_of(c)).collect();
@@ -663,7 +685,7 @@ impl Renderer {
         }
     }
 
-    fn render_item(&self, item: &Item, counters: &Counters) -> Result<PartialImage> {
+    fn render_item(&self, item: &Item, counters: &Counters, cancel: &Cancel) -> Result<PartialImage> {
         let p = &self.prepared;
         let tree = &self.tree;
         let node = &tree.octree.nodes[item.node as usize];
@@ -682,6 +704,9 @@ impl Renderer {
                 // The constant is the largest value of every ray that samples the box.
                 let mean = tree.stat(item.node as usize, item.span as usize).mean as f32;
                 image.pixels.par_chunks_mut(width).enumerate().for_each(|(row, out)| {
+                    if cancel.is_set() {
+                        return;
+                    }
                     for (col, px) in out.iter_mut().enumerate() {
                         if bounds.samples(&p.view.ray(x0 + col, y0 + row), p.dt).is_some() {
                             px[0] = mean;
@@ -693,6 +718,9 @@ impl Renderer {
                 let mean = tree.stat(item.node as usize, item.span as usize).mean as f32;
                 let sample = p.classifier.classify(mean).unwrap_or([0.0; 4]);
                 image.pixels.par_chunks_mut(width).enumerate().for_each(|(row, out)| {
+                    if cancel.is_set() {
+                        return;
+                    }
                     for (col, px) in out.iter_mut().enumerate() {
                         let ray = p.view.ray(x0 + col, y0 + row);
                         if let Some((k0, k1)) = bounds.samples(&ray, p.dt) {
@@ -706,7 +734,7 @@ impl Renderer {
                 let Cached::Brick(entry) = cached.as_ref() else { unreachable!("brick keys hold bricks") };
                 // Samples whose macrocell cannot raise the maximum so far are passed over.
                 let march = March { ceilings: self.skipping.then_some(&entry.cells), ..self.march(&entry.brick, None) };
-                let taken: Taken = tiles(&mut image.pixels, width, |q, y, out, rows| {
+                let taken: Taken = tiles(&mut image.pixels, width, cancel, |q, y, out, rows| {
                     let inside = |l: usize| q + l % 4 < width && l / 4 < rows;
                     let rays = p.view.rays8(x0 + q, y0 + y);
                     let (mut k0, mut k1) = bounds.samples8(&rays, p.dt);
@@ -734,7 +762,7 @@ impl Renderer {
                 let skip =
                     (self.skipping && distances.iter().any(|&d| d > 0)).then(|| Skip::new(&entry.cells, &distances));
                 let march = self.march(&entry.brick, skip);
-                let taken: Taken = tiles(&mut image.pixels, width, |q, y, out, rows| {
+                let taken: Taken = tiles(&mut image.pixels, width, cancel, |q, y, out, rows| {
                     let inside = |l: usize| q + l % 4 < width && l / 4 < rows;
                     let rays = p.view.rays8(x0 + q, y0 + y);
                     let (mut k0, mut k1) = bounds.samples8(&rays, p.dt);
@@ -754,6 +782,8 @@ impl Renderer {
                 counters.skipped.fetch_add(taken.skipped, Ordering::Relaxed);
             }
         }
+        // A row skipped for a cancel leaves the image unfinished: it must not be kept.
+        cancel.check()?;
         Ok(image)
     }
 }
@@ -762,16 +792,21 @@ impl Renderer {
 /// enter and leave the box at nearly the same sample, so fewer lanes idle than in a row of
 /// eight. `tile(q, y, out, rows)` marches the tile at column q of the row pair from row y,
 /// `out` the pair's pixels (`rows` of them, 2 or, for a last single row, 1); the last tile of a
-/// row is partial too: lanes beyond the image march an empty run. In parallel over row pairs.
+/// row is partial too: lanes beyond the image march an empty run. In parallel over row pairs;
+/// once `cancel` is set the row pairs not begun are left as they are (the caller checks it).
 fn tiles(
     pixels: &mut [[f32; 4]],
     width: usize,
+    cancel: &Cancel,
     tile: impl Fn(usize, usize, &mut [[f32; 4]], usize) -> Taken + Sync,
 ) -> Taken {
     pixels
         .par_chunks_mut(2 * width)
         .enumerate()
         .map(|(pair, out)| {
+            if cancel.is_set() {
+                return Taken::default();
+            }
             let rows = out.len() / width;
             (0..width).step_by(4).map(|q| tile(q, 2 * pair, &mut *out, rows)).sum::<Taken>()
         })
@@ -1026,7 +1061,59 @@ mod tests {
         assert!(jumped > 10_000, "{jumped} samples jumped");
     }
 
-    /// Whatever a renderer kept from earlier steps (images, frames), a step's frame is the
+    /// A set token stops a frame (and a reference frame) with `Error::Interrupted`, before it
+    /// starts or while it renders, and no image of the stopped frame stays in the cache: the
+    /// next frame is the reference renderer's.
+    #[test]
+    fn a_cancelled_frame_stops_and_keeps_no_image() {
+        let (tree, series) = setup([32, 32, 32], 2);
+        let mut slow = settings(&tree, None, 30.0, false);
+        (slow.width, slow.height, slow.step) = (64, 64, 1.0 / 4096.0);
+        let r = Renderer::new(tree.clone(), series.clone(), slow, 1 << 28, Some(2)).unwrap();
+        let order = r.prepared.view.order();
+        let items = tree.select(0, 0.0, 0.0, order).unwrap();
+        let no_image = |r: &Renderer| items.iter().all(|item| !r.lock_cache().contains(&r.image_key(item)));
+
+        let set = Cancel::new();
+        set.set();
+        assert_eq!(r.render_cancellable(0, Quality::tolerances(0.0, 0.0), &set).err(), Some(Error::Interrupted));
+        assert_eq!(r.render_reference_cancellable(0, &set).err(), Some(Error::Interrupted));
+        assert_eq!(r.cache_usage().2, 0, "a frame stopped before it began read nothing");
+
+        for approximate in [false, true] {
+            let cancel = Cancel::new();
+            let started = Instant::now();
+            let later = cancel.clone();
+            let stopper = std::thread::spawn(move || {
+                std::thread::sleep(std::time::Duration::from_millis(30));
+                later.set();
+            });
+            let tol = if approximate { 0.01 } else { 0.0 };
+            let got = r.render_cancellable(0, Quality::tolerances(tol, tol), &cancel);
+            stopper.join().unwrap();
+            assert_eq!(got.err(), Some(Error::Interrupted), "after {:?}", started.elapsed());
+            assert!(no_image(&r), "a stopped frame left an image in the cache");
+        }
+        let cancel = Cancel::new();
+        let later = cancel.clone();
+        let stopper = std::thread::spawn(move || {
+            std::thread::sleep(std::time::Duration::from_millis(30));
+            later.set();
+        });
+        assert_eq!(r.render_reference_cancellable(0, &cancel).err(), Some(Error::Interrupted));
+        stopper.join().unwrap();
+
+        // The same renderer, and a small fast one, give the reference frame afterwards.
+        let mut fast = settings(&tree, None, 30.0, false);
+        (fast.width, fast.height) = (64, 64);
+        let mut r = r;
+        r.set_settings(fast).unwrap();
+        let frame = r.render(0, 0.0, 0.0).unwrap();
+        let reference = r.render_reference(0).unwrap();
+        assert!(max_diff(&frame.image, &reference.image) < 1e-5);
+    }
+
+
     /// frame of a renderer that kept nothing, bit for bit; on an odd image size (partial tiles).
     #[test]
     fn warm_cache_gives_the_same_pixels_as_a_cold_one() {

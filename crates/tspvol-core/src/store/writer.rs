@@ -55,6 +55,12 @@ impl StoreWriter {
         self.builder.grid()
     }
 
+    /// The token that stops `write_step` and `finish` once set (`Builder::set_cancel`); a
+    /// stopped `finish` drops the partial folder as any failed one does.
+    pub fn set_cancel(&mut self, cancel: crate::cancel::Cancel) {
+        self.builder.set_cancel(cancel);
+    }
+
     /// Writes every brick of step `t` from the step's voxels (`nz * ny * nx`, x fastest).
     pub fn write_step(&mut self, t: usize, values: &[f32]) -> Result<()> {
         let (builder, bricks) = (&mut self.builder, &self.bricks);

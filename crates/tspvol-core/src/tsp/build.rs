@@ -25,6 +25,7 @@ use super::octree::TreeSize;
 use super::summary::{bins_for_brick, Lattice, LeafSummary, LeafTables, Summary};
 use super::{Metric, Octree, SpanStats, TimeTree, Tree};
 use crate::brick::{Brick, BrickSink, BrickSource, Layout, MemoryBricks, GHOST_HI, GHOST_LO};
+use crate::cancel::Cancel;
 use crate::error::{Error, Result};
 use crate::stats::Moments;
 use crate::volume::series::scan_values;
@@ -57,6 +58,9 @@ pub struct Builder {
     layout: Layout,
     written: Vec<bool>,
     value_range: [f32; 2],
+    /// Read before each leaf of a step and of the statistics: once set, the build stops with
+    /// `Error::Interrupted` (a step it stops in counts as not written).
+    cancel: Cancel,
 }
 
 impl Builder {
@@ -76,7 +80,13 @@ impl Builder {
             layout,
             written: vec![false; steps],
             value_range: [f32::INFINITY, f32::NEG_INFINITY],
+            cancel: Cancel::new(),
         })
+    }
+
+    /// The token that stops this build's `write_step` and `finish` once set.
+    pub fn set_cancel(&mut self, cancel: Cancel) {
+        self.cancel = cancel;
     }
 
     pub fn grid(&self) -> &Grid {
@@ -118,13 +128,14 @@ impl Builder {
                 self.grid.voxels()
             )));
         }
+        self.cancel.check()?;
         let [lo, hi] = scan_values(values, t, self.grid.dims)?;
         let view = StepView { grid: &self.grid, step: t, data: values };
-        self.layout
-            .leaves
-            .par_iter()
-            .enumerate()
-            .try_for_each(|(leaf, own)| sink.put(leaf, t, Brick::cut(&view, t, own)?))?;
+        let cancel = &self.cancel;
+        self.layout.leaves.par_iter().enumerate().try_for_each(|(leaf, own)| {
+            cancel.check()?;
+            sink.put(leaf, t, Brick::cut(&view, t, own)?)
+        })?;
         self.value_range = [self.value_range[0].min(lo), self.value_range[1].max(hi)];
         self.written[t] = true;
         Ok(())
@@ -142,7 +153,7 @@ impl Builder {
         }
         // Every voxel missing: no range (NaN), and the range metric's denominator is 0.
         let value_range = if self.value_range[0] <= self.value_range[1] { self.value_range } else { [f32::NAN; 2] };
-        statistics(source, self.octree, value_range, self.options, progress)
+        statistics(source, self.octree, value_range, self.options, progress, &self.cancel)
     }
 }
 
@@ -188,6 +199,11 @@ impl MemoryWriter {
 
     pub fn write_step(&mut self, t: usize, values: &[f32]) -> Result<()> {
         self.builder.write_step(t, values, &self.bricks)
+    }
+
+    /// The token that stops `write_step` and `finish` once set (`Builder::set_cancel`).
+    pub fn set_cancel(&mut self, cancel: Cancel) {
+        self.builder.set_cancel(cancel);
     }
 
     pub fn finish(self, progress: Progress) -> Result<(Tree, MemoryBricks)> {
@@ -239,6 +255,7 @@ fn statistics(
     value_range: [f32; 2],
     options: BuildOptions,
     progress: Progress,
+    cancel: &Cancel,
 ) -> Result<Tree> {
     let time = TimeTree::new(source.steps());
     let done = AtomicUsize::new(0);
@@ -246,6 +263,7 @@ fn statistics(
     let leaves: Vec<LeafStats> = (0..total)
         .into_par_iter()
         .map(|leaf| {
+            cancel.check()?;
             let result = leaf_statistics(source, leaf, options, value_range, &time);
             progress(done.fetch_add(1, Ordering::Relaxed) + 1, total);
             result

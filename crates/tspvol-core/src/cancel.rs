@@ -1,8 +1,8 @@
 //! A cancellation token: a shared flag that long work (a frame, a reference frame, a build)
 //! reads at its natural boundaries and stops at with `Error::Interrupted`. Setting it from
 //! another thread (a Ctrl-C seen by the caller, a viewer whose client went away) ends the work
-//! within one unit of it: a row pair of an item's image, a row of the reference image, a leaf
-//! of a build. One relaxed load per unit: nothing in the loops over samples.
+//! within one unit of it: a tile of eight rays of an item's image, a ray of the reference
+//! image, a leaf of a build. One relaxed load per unit: nothing in the loops over samples.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;

@@ -1149,7 +1149,7 @@ impl CoreRenderer {
     }
 
     /// Stops the renders of this renderer running now (from other threads): each raises
-    /// KeyboardInterrupt within a row of its work and keeps nothing half-made in the cache.
+    /// KeyboardInterrupt within a tile of rays and keeps nothing half-made in the cache.
     fn cancel(&self) {
         for c in self.running.lock().unwrap_or_else(|e| e.into_inner()).iter() {
             c.set();

@@ -23,7 +23,8 @@ pub struct ReferenceImage {
 }
 
 /// Ray marches `whole`, the padded grid at one step (`Brick::whole`). Stops with
-/// `Error::Interrupted` once `cancel` is set (read once per row).
+/// `Error::Interrupted` once `cancel` is set (read once per ray: at the smallest step a row of
+/// rays through a large grid takes seconds).
 #[allow(clippy::too_many_arguments)]
 pub fn render_reference(
     grid: &Grid,
@@ -57,10 +58,10 @@ pub fn render_reference(
         .enumerate()
         .map(|(y, row)| {
             let mut samples = 0;
-            if cancel.is_set() {
-                return 0;
-            }
             for (x, px) in row.iter_mut().enumerate() {
+                if cancel.is_set() {
+                    break;
+                }
                 let ray = view.ray(x, y);
                 if let Some((k0, k1)) = bounds.samples(&ray, dt) {
                     samples += match mode {

@@ -255,7 +255,7 @@ impl Renderer {
     }
 
     /// `render_for` that stops with `Error::Interrupted` once `cancel` is set (read before each
-    /// item and each row pair of an item's image). A stopped frame leaves no image of it in
+    /// item and each tile of an item's image). A stopped frame leaves no image of it in
     /// the cache (the bricks it read stay: they are whole).
     pub fn render_cancellable(&self, t: i64, quality: Quality, cancel: &Cancel) -> Result<Frame> {
         let t = check_step(&self.tree, t)?;
@@ -351,7 +351,7 @@ impl Renderer {
         self.render_reference_cancellable(t, &Cancel::new())
     }
 
-    /// `render_reference` that stops with `Error::Interrupted` once `cancel` is set (read per row).
+    /// `render_reference` that stops with `Error::Interrupted` once `cancel` is set (read per ray).
     pub fn render_reference_cancellable(&self, t: i64, cancel: &Cancel) -> Result<Frame> {
         let t = check_step(&self.tree, t)?;
         self.install(|| {
@@ -793,7 +793,9 @@ impl Renderer {
 /// eight. `tile(q, y, out, rows)` marches the tile at column q of the row pair from row y,
 /// `out` the pair's pixels (`rows` of them, 2 or, for a last single row, 1); the last tile of a
 /// row is partial too: lanes beyond the image march an empty run. In parallel over row pairs;
-/// once `cancel` is set the row pairs not begun are left as they are (the caller checks it).
+/// once `cancel` is set the tiles not begun are left as they are (the caller checks it). A
+/// tile, not a row pair, is the unit: at the smallest step a tile's eight rays may take
+/// millions of samples each.
 fn tiles(
     pixels: &mut [[f32; 4]],
     width: usize,
@@ -804,11 +806,11 @@ fn tiles(
         .par_chunks_mut(2 * width)
         .enumerate()
         .map(|(pair, out)| {
-            if cancel.is_set() {
-                return Taken::default();
-            }
             let rows = out.len() / width;
-            (0..width).step_by(4).map(|q| tile(q, 2 * pair, &mut *out, rows)).sum::<Taken>()
+            (0..width)
+                .step_by(4)
+                .map(|q| if cancel.is_set() { Taken::default() } else { tile(q, 2 * pair, &mut *out, rows) })
+                .sum::<Taken>()
         })
         .sum()
 }

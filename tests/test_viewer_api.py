@@ -330,6 +330,25 @@ def test_a_request_whose_client_went_away_renders_nothing(tree):
         assert gone["frames"] == 0 and gone["ahead_rendered"] == 0 and status["queued_jobs"] == 0
 
 
+def test_a_frame_whose_client_went_away_stops_rendering():
+    """One worker, rendering a frame that takes many seconds (about 2e9 samples: 16 s on two
+    cores): once its client disconnects the render stops, and the worker serves another
+    page's frame at once."""
+    big = tspvol.build(tspvol.datasets.shock_wave(nx=96, ny=96, nz=96, steps=2), brick=16, progress=False)
+    with running(create_app(big, workers=1, max_samples=10**15)) as url:
+        slow = "sid=slow&w=2048&h=2048&step=0.05&shading=1&ahead=0"
+        with pytest.raises(httpx.ReadTimeout):
+            httpx.get(url + f"api/frame?{slow}", timeout=0.5)
+        started = time.perf_counter()
+        quick = httpx.get(url + f"api/frame?sid=quick&{SIZE}&ahead=0", timeout=60)
+        assert quick.status_code == 200
+        assert time.perf_counter() - started < 4.0
+        status = httpx.get(url + "api/status").json()
+        assert status["cancelled"] == 1
+        slow_session = {s["sid"]: s for s in status["session_list"]}["slow"]
+        assert slow_session["frames"] == 0
+
+
 # ----------------------------------------------------------------------------- the Host header
 def test_only_host_headers_naming_this_server_are_answered(tree):
     with running(create_app(tree)) as url, httpx.Client(base_url=url) as c:

@@ -293,6 +293,12 @@ class Renderer:
     def clear_cache(self) -> None:
         (self._cluster or self._core).clear_cache()
 
+    def cancel(self) -> None:
+        """Stops the frames this renderer is rendering now on other threads (of this process):
+        each raises KeyboardInterrupt within a few rays and keeps nothing half-made in the
+        cache; the renderer renders on as before. (Ctrl-C stops a frame the same way.)"""
+        self._core.cancel()
+
     # -- rendering --------------------------------------------------------------------------
     def render(self, t: int, spatial_tol: float = 0.0, temporal_tol: float = 0.0, *, error: str = "data",
                target_psnr: float | None = None, target_ms: float | None = None, measure: bool = False) -> Frame:

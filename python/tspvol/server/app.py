@@ -47,7 +47,7 @@ from ..tree import Tree
 from . import slice as slices
 from .hosts import AllowedHosts, HostCheck
 from .schedule import ERROR, FOREGROUND, Job, Scheduler
-from .session import DEFAULT_IDLE_TIMEOUT, Session, SessionPool, encode
+from .session import DEFAULT_IDLE_TIMEOUT, Session, SessionPool, Stopped, encode
 from .view import (DEFAULT_MAX_SAMPLES, MAX_AHEAD, FrameRequest, Limits, SampleBudgetError, View, check_known,
                    check_samples, parse_frame_request)
 
@@ -362,20 +362,24 @@ def create_app(tree: Tree, *, data=None, title: str | None = None, times=None,
 
     async def wait(request: Request, job: Job, session: Session):
         """``job``'s result; if the client goes away first, the job is cancelled (dropped if it
-        has not started) along with the session's render-ahead."""
+        has not started, its render stopped if it has) along with the session's render-ahead."""
         future = asyncio.wrap_future(job.future)
         while True:
             done, _ = await asyncio.wait({future}, timeout=DISCONNECT_POLL_S)
             if done:
                 break
             if await request.is_disconnected():
-                job.cancel()
+                if not job.cancel():  # started: stop its render, so it costs no more CPU
+                    session.stop(job.slot)
                 session.cancel_ahead()
                 viewer.count("cancelled")
                 raise ClientGone()
         if future.cancelled():  # the session was closed or the server is stopping
             raise Busy("the page's session was closed; try again", 1)
-        return future.result()
+        try:
+            return future.result()
+        except Stopped:  # stopped for a request of the same renderer whose client went away
+            raise Busy("the frame was stopped; try again", 1) from None
 
     @app.get("/api/frame")
     async def frame(request: Request):

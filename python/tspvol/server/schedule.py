@@ -25,7 +25,7 @@ _CLASSES = (FOREGROUND, ERROR, AHEAD)
 
 class Job:
     """One call to run on a worker; ``future`` holds its result. ``cancel()`` drops it if it has
-    not started (a started render runs to its end: the core has no way to stop mid-frame)."""
+    not started (a started render is stopped through its renderer: ``Session.stop``)."""
 
     __slots__ = ("owner", "slot", "kind", "fn", "future")
 

@@ -40,7 +40,7 @@ from ..tree import Tree
 from .schedule import AHEAD, Job, Scheduler
 from .view import FrameRequest, View
 
-__all__ = ["Session", "SessionPool", "ServedFrame", "encode", "psnr"]
+__all__ = ["Session", "SessionPool", "ServedFrame", "Stopped", "encode", "psnr"]
 
 #: Fractions of a session's budget given to its preview and exact renderers (the main one has
 #: the whole budget: only its images are reused from frame to frame), and to its ready frames.
@@ -58,6 +58,11 @@ MAX_RETRY_AFTER_S = 2
 _STAT_KEYS = ("ms", "traverse_ms", "render_ms", "composite_ms", "items_mean", "items_data", "items_skipped",
               "images_reused", "images_rendered", "bricks_loaded", "bytes_read", "samples", "predicted_psnr",
               "planned_ms")
+
+
+class Stopped(Exception):
+    """A render stopped by ``Session.stop`` (its renderer's KeyboardInterrupt, which a worker
+    thread only gets from a cancel: signals go to the main thread)."""
 
 
 class _Trimmer:
@@ -210,6 +215,13 @@ class Session:
                 self._ready.clear()  # made under the old settings
         return served
 
+    def stop(self, slot: str) -> None:
+        """Stops the frame ``slot``'s renderer is rendering now, if any (its client went away):
+        the job raises KeyboardInterrupt, which nobody reads."""
+        renderer = self._slots[slot].renderer
+        if renderer is not None:
+            renderer.cancel()
+
     def served(self, request: FrameRequest, frame: ServedFrame) -> None:
         """Notes that ``frame`` was sent for ``request``: kept to measure its error."""
         key = request.key()
@@ -229,7 +241,10 @@ class Session:
         """Renders with ``slot``'s renderer (the caller holds its lock)."""
         view = request.view
         dropped = slot.settle(view)
-        frame = slot.renderer.render(view.t, **view.quality(request.preview, self.targets(view)))
+        try:
+            frame = slot.renderer.render(view.t, **view.quality(request.preview, self.targets(view)))
+        except KeyboardInterrupt:
+            raise Stopped() from None
         clock = time.perf_counter()
         rgb = frame.to_uint8(view.background)
         body = encode(rgb, request.format, request.quality)

@@ -365,7 +365,7 @@ class Renderer:
         tt = _tolerance(temporal_tol, "temporal_tol")
         _error_kind(quality.get("error", "data"))
         _targets(quality.get("target_psnr"), quality.get("target_ms"), ts, tt)
-        return self._frames(steps, spatial_tol, temporal_tol, quality)
+        return self._frames(steps, spatial_tol, temporal_tol, quality=quality)
 
     def _frames(self, steps, spatial_tol, temporal_tol, cameras=None, quality=None) -> Iterator[Frame]:
         """Frames over ``steps`` (``quality``: :meth:`render`'s keywords); on a cluster,

@@ -1115,7 +1115,7 @@ mod tests {
         assert!(max_diff(&frame.image, &reference.image) < 1e-5);
     }
 
-
+    /// Whatever a renderer kept from earlier steps (images, frames), a step's frame is the
     /// frame of a renderer that kept nothing, bit for bit; on an odd image size (partial tiles).
     #[test]
     fn warm_cache_gives_the_same_pixels_as_a_cold_one() {

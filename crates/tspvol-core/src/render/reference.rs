@@ -11,6 +11,8 @@ use super::raycast::{March, OwnedBox};
 use super::settings::Mode;
 use super::transfer::{Classifier, Shading};
 use crate::brick::Brick;
+use crate::cancel::Cancel;
+use crate::error::Result;
 use crate::volume::Grid;
 
 pub struct ReferenceImage {
@@ -20,7 +22,9 @@ pub struct ReferenceImage {
     pub samples: u64,
 }
 
-/// Ray marches `whole`, the padded grid at one step (`Brick::whole`).
+/// Ray marches `whole`, the padded grid at one step (`Brick::whole`). Stops with
+/// `Error::Interrupted` once `cancel` is set (read once per ray: at the smallest step a row of
+/// rays through a large grid takes seconds).
 #[allow(clippy::too_many_arguments)]
 pub fn render_reference(
     grid: &Grid,
@@ -31,7 +35,8 @@ pub fn render_reference(
     dt: f32,
     termination: f32,
     mode: Mode,
-) -> ReferenceImage {
+    cancel: &Cancel,
+) -> Result<ReferenceImage> {
     let bounds = OwnedBox::grid(grid.dims);
     let march = March {
         block: whole.block(),
@@ -54,6 +59,9 @@ pub fn render_reference(
         .map(|(y, row)| {
             let mut samples = 0;
             for (x, px) in row.iter_mut().enumerate() {
+                if cancel.is_set() {
+                    break;
+                }
                 let ray = view.ray(x, y);
                 if let Some((k0, k1)) = bounds.samples(&ray, dt) {
                     samples += match mode {
@@ -65,5 +73,6 @@ pub fn render_reference(
             samples
         })
         .sum();
-    ReferenceImage { pixels, samples }
+    cancel.check()?;
+    Ok(ReferenceImage { pixels, samples })
 }

@@ -320,7 +320,10 @@ impl CoreTree {
         d.set_item("counts", s.counts.clone().into_pyarray(py).reshape([leaves, spans, w])?)?;
         let rows = inner_spans(&tree.time).1;
         d.set_item("deviation", s.deviation.clone().into_pyarray(py).reshape([leaves, rows, w, 2])?)?;
-        d.set_item("lines", s.lines.clone().into_pyarray(py).reshape([leaves, spans, tspvol_core::tsp::summary::LINES])?)?;
+        d.set_item(
+            "lines",
+            s.lines.clone().into_pyarray(py).reshape([leaves, spans, tspvol_core::tsp::summary::LINES])?,
+        )?;
         Ok(Some(d))
     }
 

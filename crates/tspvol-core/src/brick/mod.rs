@@ -88,7 +88,10 @@ impl Layout {
         out.try_reserve_exact(plane * nz).map_err(|_| {
             crate::Error::parameter(
                 "step",
-                format!("a step of {nx} x {ny} x {nz} voxels ({} MB) does not fit in memory", plane * nz * 4 / 1_000_000),
+                format!(
+                    "a step of {nx} x {ny} x {nz} voxels ({} MB) does not fit in memory",
+                    plane * nz * 4 / 1_000_000
+                ),
             )
         })?;
         out.resize(plane * nz, 0.0);

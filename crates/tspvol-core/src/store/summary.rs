@@ -11,8 +11,8 @@
 use serde_json::{json, Map, Value};
 use zarrs::array::data_type;
 
-use super::{check_array, codec, read_json, read_table, table_builder, write_table, Location, Table, TableElement};
 use super::Writable;
+use super::{check_array, codec, read_json, read_table, table_builder, write_table, Location, Table, TableElement};
 use super::{MAX_ARRAY_METADATA, TABLES};
 use crate::error::{Error, Result};
 use crate::tsp::summary::{inner_spans, Lattice, Place, Summary, LEVELS, LINES};

@@ -435,9 +435,8 @@ impl LeafStats {
 
     /// The statistics of `to_values` for a series of `steps` steps.
     pub fn from_values(values: &[f64], steps: usize) -> Result<LeafStats> {
-        let misfit = || {
-            Error::Shape(format!("leaf statistics of {} values do not fit a series of {steps} steps", values.len()))
-        };
+        let misfit =
+            || Error::Shape(format!("leaf statistics of {} values do not fit a series of {steps} steps", values.len()));
         if steps == 0 {
             return Err(misfit());
         }

@@ -317,8 +317,9 @@ class Renderer:
         Both need a tree with value summaries (a store of format version 2) and
         ``mode="composite"``.
 
-        ``frame.stats["predicted_psnr"]`` is the predicted PSNR (dB; NaN when it cannot be
-        predicted: a version 1 store, or MIP); with ``measure=True`` the reference frame is
+        ``frame.stats["predicted_psnr"]`` is the predicted PSNR (dB) of frames that ask for
+        colour errors (a target, or ``error="colour"``; NaN for tolerances against the data,
+        a version 1 store, or MIP); with ``measure=True`` the reference frame is
         rendered too and ``frame.stats["measured_psnr"]`` is the PSNR against it (over black,
         as :func:`tspvol.quality.psnr`)."""
         ts = _tolerance(spatial_tol, "spatial_tol")

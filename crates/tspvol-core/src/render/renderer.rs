@@ -72,7 +72,8 @@ pub struct FrameStats {
     pub samples_skipped: u64,
     pub cache_bytes: u64,
     /// The predicted PSNR (dB) of the frame against the exact one: +inf for an exact frame,
-    /// NaN where it cannot be predicted (a tree without value summaries, MIP).
+    /// NaN where it is not predicted (tolerances against the build's statistics) or cannot be
+    /// (a tree without value summaries, MIP).
     pub predicted_psnr: f64,
     /// For a target, the time the plan expected the frame to take (ms); NaN otherwise.
     pub planned_ms: f64,
@@ -296,7 +297,10 @@ impl Renderer {
         let tree = &self.tree;
         let exact = !quality.approximate();
         let predictable = tree.summary.is_some() && self.settings.mode == Mode::Composite;
-        if !predictable || (exact && !quality.colour()) {
+        // Frames at tolerances against the build's statistics are not predicted: the
+        // prediction (footprints, a coarse march, every leaf's errors at the step) costs about
+        // 3 ms a frame over 512 leaves, more than a frame that reuses its images takes.
+        if !predictable || !quality.colour() {
             let (ts, tt) = match quality {
                 Quality::Tolerances { spatial, temporal, .. } => (spatial, temporal),
                 _ => (0.0, 0.0),

@@ -144,6 +144,10 @@ pub struct ColourErrors {
     neighbours: Vec<[u32; 3]>,
     spatial: Vec<OnceLock<Squares>>,
     temporal: Vec<OnceLock<Squares>>,
+    /// Per (leaf, span), made when first asked for: the bins as the colour sees them and the
+    /// leaf's own temporal error (what every frame's plan asks of each leaf again).
+    leaf_bins: Vec<OnceLock<LeafBins>>,
+    leaf_temporal: Vec<OnceLock<Squares>>,
 }
 
 impl ColourErrors {
@@ -165,6 +169,7 @@ impl ColourErrors {
             }
         }
         let pairs = nodes.len() * tree.time.len();
+        let leaf_pairs = tree.octree.leaves.len() * tree.time.len();
         let at: std::collections::HashMap<[usize; 3], u32> =
             tree.octree.leaves.iter().enumerate().map(|(l, &n)| (nodes[n as usize].lo, l as u32)).collect();
         let neighbours = tree
@@ -187,6 +192,8 @@ impl ColourErrors {
             neighbours,
             spatial: (0..pairs).map(|_| OnceLock::new()).collect(),
             temporal: (0..pairs).map(|_| OnceLock::new()).collect(),
+            leaf_bins: (0..leaf_pairs).map(|_| OnceLock::new()).collect(),
+            leaf_temporal: (0..leaf_pairs).map(|_| OnceLock::new()).collect(),
         })
     }
 
@@ -208,7 +215,11 @@ impl ColourErrors {
     }
 
     /// The bins of (leaf, span) as the colour sees them (empty for an empty (leaf, span)).
-    pub fn leaf_bins(&self, leaf: usize, span: usize) -> LeafBins {
+    pub fn leaf_bins(&self, leaf: usize, span: usize) -> &LeafBins {
+        self.leaf_bins[leaf * self.tree.time.len() + span].get_or_init(|| self.make_leaf_bins(leaf, span))
+    }
+
+    fn make_leaf_bins(&self, leaf: usize, span: usize) -> LeafBins {
         let tree = &self.tree;
         let summary = self.summary();
         let spans = tree.time.len();
@@ -295,6 +306,10 @@ impl ColourErrors {
     /// The temporal colour error of (leaf, span), over its own voxels: what reusing their
     /// colours at one step of the span at another does, per channel (zero for a time leaf).
     pub fn leaf_temporal(&self, leaf: usize, span: usize) -> Squares {
+        *self.leaf_temporal[leaf * self.tree.time.len() + span].get_or_init(|| self.make_leaf_temporal(leaf, span))
+    }
+
+    fn make_leaf_temporal(&self, leaf: usize, span: usize) -> Squares {
         let tree = &self.tree;
         let summary = self.summary();
         let Some(row) = summary.deviation(leaf, span) else { return [0.0; 4] };

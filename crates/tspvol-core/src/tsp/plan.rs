@@ -101,7 +101,7 @@ pub struct StepErrors<'a> {
     pub t: usize,
     /// Spans containing t, from the root span to `[t, t]`.
     pub path: Vec<usize>,
-    bins: Vec<LeafBins>,
+    bins: Vec<&'a LeafBins>,
     /// Per leaf: the line ratio its rays keep and its attenuation.
     lines: Vec<f64>,
     attenuation: Vec<f64>,
@@ -119,7 +119,7 @@ impl<'a> StepErrors<'a> {
         }
         let leaf_span = *path.last().expect("a leaf span");
         let leaves = tree.octree.leaves.len();
-        let bins: Vec<LeafBins> = (0..leaves).into_par_iter().map(|l| errors.leaf_bins(l, leaf_span)).collect();
+        let bins: Vec<&LeafBins> = (0..leaves).into_par_iter().map(|l| errors.leaf_bins(l, leaf_span)).collect();
         let axes = seen.map_or([1.0 / 3.0; 3], |s| {
             let total: f64 = s.axes.iter().sum();
             if total > 0.0 {

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import base64
 import io
+import math
 import os
 import re
 from urllib.parse import parse_qs, urlencode
@@ -292,7 +293,32 @@ def test_viewer_in_chromium(browser, page, url, tmp_path):
     page.select_option("#mode", "composite")
     wait_for_frame(page, "c.dataset.mode === 'composite'", n)
 
-    # a tolerance on: the frame's measured error is shown beside the statistics and the step
+    # a quality target: the frame's predicted PSNR, then the measured one, beside the step
+    n = frames(page)
+    page.eval_on_selector("#psnr", "el => { el.value = '35'; el.dispatchEvent(new Event('input', {bubbles: true})); }")
+    wait_for_frame(page, "window.tspvolViewer.query.includes('psnr=35')", n)
+    page.wait_for_function("/vs exact \\(step 2\\)/.test(document.getElementById('ov-error').textContent)",
+                           timeout=TIMEOUT_MS)
+    page.wait_for_function("/measured/.test(document.getElementById('ov-step').textContent)", timeout=TIMEOUT_MS)
+    label = page.inner_text("#ov-step")
+    e = httpx.get(url + "api/error?" + urlencode({**query(page), "sid": "check"}), timeout=30).json()
+    assert page.inner_text("#psnr-num") == "35 dB" and "target 35 dB" in label
+    shown = re.search(r"predicted ([0-9.]+) dB", label)  # none when the plan drew the exact frame
+    predicted = math.inf if shown is None else float(shown.group(1))
+    assert predicted >= 35 - 0.05  # the plan meets its target as predicted
+    if e["psnr_db"] is None:
+        assert "measured: identical to exact" in label and shown is None
+    else:
+        assert f"measured {e['psnr_db']:.1f} dB" in label
+        assert e["psnr_db"] >= predicted - 1  # the prediction is conservative here
+    # the right end of the slider is the exact frame again
+    n = frames(page)
+    page.eval_on_selector("#psnr", "el => { el.value = '61'; el.dispatchEvent(new Event('input', {bubbles: true})); }")
+    wait_for_frame(page, "window.tspvolViewer.query.includes('psnr=inf')", n)
+    assert page.inner_text("#psnr-num") == "exact" and "exact" in page.inner_text("#ov-step")
+
+    # a raw tolerance (under Advanced): the frame's measured error is shown beside the statistics and the step
+    page.click("#advanced > summary")
     n = frames(page)
     set_input(page, "#tt-num", "0.05")
     wait_for_frame(page, "window.tspvolViewer.query.includes('tt=0.05')", n)
@@ -302,7 +328,9 @@ def test_viewer_in_chromium(browser, page, url, tmp_path):
     e = httpx.get(url + "api/error?" + urlencode({**query(page), "sid": "check"}), timeout=30).json()
     expected = "identical" if e["psnr_db"] is None else f"PSNR {e['psnr_db']:.1f} dB"
     assert expected in measured
-    assert "tt 0.05" in page.inner_text("#ov-step") and (expected.split(" dB")[0] in page.inner_text("#ov-step"))
+    shown = "identical to exact" if e["psnr_db"] is None else f"measured {e['psnr_db']:.1f} dB"
+    assert "tt 0.05" in page.inner_text("#ov-step") and shown in page.inner_text("#ov-step")
+    assert "psnr" not in query(page)  # a tolerance turns the quality target off
     # scrubbing with a still camera and a tolerance reuses images
     n = frames(page)
     page.focus("#time")

@@ -117,6 +117,15 @@ def error(rgb: np.ndarray, reference: np.ndarray) -> dict:
 
 
 def peak_rss_mb() -> float:
+    """This process's peak resident memory in MiB: ``VmHWM``, the high-water mark of its own
+    address space. (``getrusage``'s ``ru_maxrss`` is kept across ``exec``, so a worker started
+    by a large parent would report the parent's size at the fork.)"""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 

@@ -300,7 +300,8 @@ class InputOptions(OptionGroup):
         None, "--origin", metavar="X,Y,Z", help="World position of voxel (0, 0, 0), overriding the input's.",
         show_default=False), Optional[str])
     brick: Optional[int] = _option(typer.Option(
-        None, help="Leaf brick size of the tree, a power of two from 8 to 128 (default: 32).", show_default=False),
+        None, help="Leaf brick size of the tree, a power of two from 8 to 128 (default: the largest from 8 to 32 "
+                   "that gives at least 64 leaves).", show_default=False),
         Optional[int])
     metric: Optional[Metric] = _option(typer.Option(
         None, help="Error metric: range (fraction of the data range; the default) or cov (the paper's).",

@@ -390,9 +390,10 @@ def test_viewer_in_chromium(browser, page, url, tmp_path):
     # playback shows frames rendered ahead
     n = frames(page)
     page.click("#play")
-    wait_for_frame(page, "c.dataset.ahead === '1'", n + 3)
+    # (read while playing: once stopped, the page may show a frame of its own, not one ahead)
+    wait_for_frame(page, "c.dataset.ahead === '1' && "
+                         "document.getElementById('ov-serve').textContent.includes('rendered ahead')", n + 3)
     page.click("#play")
-    assert "rendered ahead" in page.inner_text("#ov-serve")
 
     shot = tmp_path / "viewer.png"
     page.screenshot(path=str(shot))

@@ -26,8 +26,6 @@ section. Alone: ``python benchmarks/speed.py [--quick] [--only sparse,dense,...]
 from __future__ import annotations
 
 import argparse
-import ctypes.util
-import importlib.util
 import json
 import math
 import os
@@ -46,6 +44,8 @@ import numpy as np
 
 import tspvol
 from tspvol.demo import black_rgb
+
+from peers import opengl_window, unavailable
 
 HERE = Path(__file__).resolve().parent
 VTK_WORKER = HERE / "speed_vtk.py"
@@ -130,22 +130,9 @@ def peak_rss_mb() -> float:
 
 
 # ----------------------------------------------------------------------------- processes
-def opengl_window() -> str | None:
-    if os.environ.get("VTK_DEFAULT_OPENGL_WINDOW"):
-        return os.environ["VTK_DEFAULT_OPENGL_WINDOW"]
-    if ctypes.util.find_library("OSMesa"):
-        return "vtkOSOpenGLRenderWindow"
-    if ctypes.util.find_library("EGL"):
-        return "vtkEGLRenderWindow"
-    return None
-
-
 def vtk_missing() -> str | None:
-    if importlib.util.find_spec("vtkmodules") is None:
-        return "vtk is not installed (make bench-peers)"
-    if opengl_window() is None:
-        return "no off-screen OpenGL (libOSMesa or libEGL; make bench-peers)"
-    return None
+    """Why VTK's CPU ray caster cannot run here, or None (as the peers' section decides)."""
+    return unavailable("vtk_cpu")
 
 
 class Worker:

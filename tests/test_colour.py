@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from render_helpers import tspvol
+from tspvol.quality import psnr
 
 E = tspvol.errors
 FULL = 65535
@@ -223,6 +224,42 @@ def test_colour_error_options_are_checked():
         tree.colour_errors("viridis")
     with pytest.raises(E.ParameterError, match="step"):
         tree.colour_errors(step=0.0)
+
+
+# --------------------------------------------------------------------------- quality targets
+#: Visible over the upper part of the values (-1.5 to 1.5) of the test below.
+TARGET_LOOK = dict(colormap="viridis", opacity=[(-0.2, 0.0), (1.0, 0.3), (1.5, 0.8)], range=(-1.5, 1.5))
+
+
+def over_black_rgb(frame):
+    from tspvol.quality import over_black
+
+    return over_black(frame).astype(np.float64)
+
+
+@pytest.mark.parametrize("target", [30.0, 40.0])
+def test_frames_for_a_psnr_target_are_predicted_to_meet_it_and_measure_within_a_decibel_of_it(target):
+    # Odd sizes, missing voxels and a spacing other than 1: an animation played forward by one
+    # renderer, whose later frames reuse what earlier ones drew (and keep their plan while it
+    # is predicted to meet the target).
+    t, z, y, x = np.meshgrid(np.arange(8), np.arange(21), np.arange(17), np.arange(29), indexing="ij")
+    data = (np.sin(0.3 * x + 0.02 * t) * np.cos(0.25 * y) + 0.5 * np.sin(0.4 * z - 0.05 * t)).astype(np.float32)
+    data[:, 3:6, 2:9, 4:12] = np.nan
+    tree = tspvol.build(data, brick=8, spacing=(0.02, 0.05, 0.03), progress=False)
+    tf = tspvol.TransferFunction(**TARGET_LOOK)
+    cam = tspvol.Camera.orbit(tree, azimuth=35.0, elevation=25.0)
+    r = tspvol.Renderer(tree, 72, 64, cam, tf, step=0.5)
+    reused = 0
+    for t in range(tree.steps):
+        f = r.render(t, target_psnr=target)
+        assert f.stats["predicted_psnr"] >= target
+        measured = psnr(over_black_rgb(r.render_reference(t)), over_black_rgb(f))
+        assert measured >= target - 1.0, (t, measured, f.stats["predicted_psnr"])
+        reused += f.stats["images_reused"]
+    assert reused > 0  # images of earlier steps were reused: the target was not met by exact frames
+    # The exact end of the scale is the reference renderer's frame.
+    exact = r.render(3, target_psnr=math.inf)
+    assert np.abs(exact.image - r.render_reference(3).image).max() <= 1e-5
 
 
 # --------------------------------------------------------------------------- format version 1

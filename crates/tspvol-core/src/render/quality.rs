@@ -13,7 +13,7 @@ use super::transfer::{Classifier, TransferFunction};
 use crate::error::{Error, Result};
 use crate::tsp::colour::{check_summaries, ColourErrors, ColourTable};
 use crate::tsp::plan::{Costs, Footprint, Seen};
-use crate::tsp::Tree;
+use crate::tsp::{Item, Tree};
 
 /// What a frame is rendered for.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -275,15 +275,55 @@ impl Measured {
     }
 }
 
-/// A renderer's colour errors under its current settings (made when first needed, dropped
-/// when the settings change) and its measured costs.
+/// A renderer's colour errors and its nodes' footprints under its current settings (made
+/// when first needed, dropped when the settings change), the items of its last frame planned
+/// for a PSNR, and its measured costs.
 #[derive(Default)]
 pub struct QualityState {
     errors: Mutex<Option<(u64, Arc<ColourErrors>)>>,
+    footprints: Mutex<Option<(u64, Arc<Vec<Footprint>>)>>,
+    kept: Mutex<Option<Kept>>,
     pub measured: Mutex<Measured>,
 }
 
+/// A frame's items planned for a PSNR target, under the settings of hash `key`.
+struct Kept {
+    key: u64,
+    db: f64,
+    items: Vec<Item>,
+}
+
 impl QualityState {
+    /// The footprints under the settings of hash `key`, made by `make` when not held.
+    pub fn footprints(&self, key: u64, make: impl FnOnce() -> Vec<Footprint>) -> Arc<Vec<Footprint>> {
+        let mut held = self.footprints.lock().unwrap_or_else(|e| e.into_inner());
+        match held.as_ref() {
+            Some((k, fp)) if *k == key => fp.clone(),
+            _ => {
+                let made = Arc::new(make());
+                *held = Some((key, made.clone()));
+                made
+            }
+        }
+    }
+
+    /// Keeps the items of a frame planned for `db` under the settings of hash `key`.
+    pub fn keep(&self, key: u64, db: f64, items: &[Item]) {
+        *self.kept.lock().unwrap_or_else(|e| e.into_inner()) = Some(Kept { key, db, items: items.to_vec() });
+    }
+
+    /// The kept items and what `meets` says of them (their error, when they meet the target),
+    /// when they were planned for the same settings and target and every one can be drawn at
+    /// step `t` (its span holds t).
+    pub fn kept(&self, key: u64, db: f64, t: usize, meets: impl FnOnce(&[Item]) -> Option<f64>) -> Option<(Vec<Item>, f64)> {
+        let held = self.kept.lock().unwrap_or_else(|e| e.into_inner());
+        let kept = held.as_ref().filter(|k| k.key == key && k.db == db)?;
+        if !kept.items.iter().all(|i| (i.a as usize) <= t && t <= i.b as usize) {
+            return None;
+        }
+        meets(&kept.items).map(|error| (kept.items.clone(), error))
+    }
+
     /// The colour errors under the settings of hash `key`, made by `make` when not held.
     pub fn errors(&self, key: u64, make: impl FnOnce() -> Result<ColourErrors>) -> Result<Arc<ColourErrors>> {
         let mut held = self.errors.lock().unwrap_or_else(|e| e.into_inner());
@@ -384,6 +424,23 @@ const RAYS: usize = 48;
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_kept_plan_serves_only_its_settings_target_and_span_and_only_while_it_meets_the_target() {
+        use crate::tsp::Kind;
+        let item = |a: u32, b: u32| Item { node: 0, span: 0, a, b, kind: Kind::Mean };
+        let state = QualityState::default();
+        let meets = |_: &[Item]| Some(1.5);
+        assert!(state.kept(7, 40.0, 3, meets).is_none(), "nothing kept yet");
+        state.keep(7, 40.0, &[item(2, 5), item(0, 7)]);
+        assert_eq!(state.kept(7, 40.0, 3, meets).map(|k| (k.0.len(), k.1)), Some((2, 1.5)));
+        assert_eq!(state.kept(7, 40.0, 5, meets).map(|k| k.0), Some(vec![item(2, 5), item(0, 7)]));
+        assert!(state.kept(7, 40.0, 6, meets).is_none(), "step 6 is past an item's span");
+        assert!(state.kept(7, 40.0, 1, meets).is_none(), "step 1 is before it");
+        assert!(state.kept(8, 40.0, 3, meets).is_none(), "other settings");
+        assert!(state.kept(7, 45.0, 3, meets).is_none(), "another target");
+        assert!(state.kept(7, 40.0, 3, |_| None).is_none(), "predicted to miss the target at t");
+    }
 
     #[test]
     fn hull_and_clipped_area_of_a_square_and_a_triangle() {

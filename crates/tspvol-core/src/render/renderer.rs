@@ -317,11 +317,18 @@ impl Renderer {
         let errors = self.quality.errors(p.key, || colour_errors(tree, &s.transfer, s.step, quality.parameter()))?;
         let l = tree.grid.voxel_length();
         let unit = s.transfer.unit.unwrap_or(l);
-        let fp = footprints(tree, &s.camera, &p.view, unit, p.dt as f64);
+        let fp = self.quality.footprints(p.key, || footprints(tree, &s.camera, &p.view, unit, p.dt as f64));
         let seen = seen(tree, &s.camera, &p.view, errors.table(), t, p.dt as f64 / unit, unit);
         let step = StepErrors::new(&errors, t, Some(&seen));
         let pixels = p.view.width * p.view.height;
         let order = p.view.order();
+        let kept = match quality {
+            Quality::Psnr(db) => self.quality.kept(p.key, db, t, |items| {
+                let error = plan::frame_error(&step, items, &fp);
+                (plan::psnr(error, pixels) >= db).then_some(error)
+            }),
+            _ => None,
+        };
         let (items, error, planned_ms) = match quality {
             Quality::Tolerances { spatial, temporal, colour } => {
                 let items = if colour {
@@ -333,6 +340,13 @@ impl Renderer {
                 (items, error, f64::NAN)
             }
             Quality::Psnr(db) if db.is_infinite() => (tree.select(t, 0.0, 0.0, order)?, 0.0, f64::NAN),
+            // The last frame's items, while they can be drawn at t and are predicted to meet
+            // the target there: their images are in the cache (the frame too when nothing else
+            // changed), so no other choice is cheaper, and checking costs a fraction of planning.
+            Quality::Psnr(_) if kept.is_some() => {
+                let (items, error) = kept.expect("tested");
+                (items, error, f64::NAN)
+            }
             Quality::Psnr(_) | Quality::Ms(_) => {
                 let measured = *self.quality.measured.lock().unwrap_or_else(|e| e.into_inner());
                 let threads = self.threads() as f64;
@@ -344,6 +358,11 @@ impl Renderer {
                 let cache = self.lock_cache();
                 let state = CacheState { renderer: self, cache: &cache };
                 let chosen = plan::plan(&step, order, &fp, &measured.costs, &state, target);
+                if let Quality::Psnr(db) = quality {
+                    if chosen.met {
+                        self.quality.keep(p.key, db, &chosen.items);
+                    }
+                }
                 (chosen.items, chosen.error, measured.overhead_ms + chosen.cost / threads)
             }
         };
@@ -825,7 +844,7 @@ struct Chosen {
     predicted: f64,
     planned_ms: f64,
     /// The nodes' footprints, when the frame's error was predicted.
-    footprints: Option<Vec<Footprint>>,
+    footprints: Option<Arc<Vec<Footprint>>>,
 }
 
 /// What the renderer's cache holds, as the planning of a target sees it.

@@ -226,20 +226,20 @@ impl ColourErrors {
         let st = tree.stat(tree.octree.leaves[leaf] as usize, span);
         let counts = summary.counts(leaf, span, spans);
         let missing = counts[summary.bins] as f64 / FULL as f64;
-        let mut out = LeafBins { bins: Vec::new(), missing, lines: summary.lines(leaf, span, spans) };
-        if st.is_empty() {
-            return out;
-        }
-        let place = summary.place(leaf, span, spans);
-        for (k, &code) in counts[..summary.bins].iter().enumerate() {
-            if code == 0 {
-                continue;
+        let lines = summary.lines(leaf, span, spans);
+        let mut bins = Vec::new();
+        if !st.is_empty() {
+            let place = summary.place(leaf, span, spans);
+            for (k, &code) in counts[..summary.bins].iter().enumerate() {
+                if code == 0 {
+                    continue;
+                }
+                let [a, b] = clamp_interval(place.interval(&summary.lattice, k), st.min, st.max);
+                let (lo, hi) = self.table.extremes(a, b);
+                bins.push((code as f64 / FULL as f64, lo, hi));
             }
-            let [a, b] = clamp_interval(place.interval(&summary.lattice, k), st.min, st.max);
-            let (lo, hi) = self.table.extremes(a, b);
-            out.bins.push((code as f64 / FULL as f64, lo, hi));
         }
-        out
+        LeafBins::new(bins, missing, lines)
     }
 
     /// The spatial colour error of drawing (leaf, span) as the constant colour `q`, per
@@ -388,9 +388,35 @@ pub struct LeafBins {
     pub bins: Vec<(f64, Rgba, Rgba)>,
     pub missing: f64,
     pub lines: [f64; 3],
+    /// The moments `squares_against` needs, per channel, from the bins once: their total
+    /// fraction, the mean colour and the colours' spread about it (times the total). The
+    /// planner asks for them at every node above the leaf and every span of a step's path.
+    total: f64,
+    mean: [f64; 4],
+    spread: [f64; 4],
 }
 
 impl LeafBins {
+    pub fn new(bins: Vec<(f64, Rgba, Rgba)>, missing: f64, lines: [f64; 3]) -> LeafBins {
+        let total: f64 = bins.iter().map(|b| b.0).sum::<f64>() + missing;
+        let (mut mean, mut spread) = ([0.0; 4], [0.0; 4]);
+        if total > 0.0 {
+            for c in 0..4 {
+                let m = bins.iter().map(|&(f, lo, hi)| f * 0.5 * (lo[c] + hi[c]) as f64).sum::<f64>() / total;
+                spread[c] = bins
+                    .iter()
+                    .map(|&(f, lo, hi)| {
+                        let (mid, half) = (0.5 * (lo[c] + hi[c]) as f64, 0.5 * (hi[c] - lo[c]) as f64);
+                        f * ((mid - m).powi(2) + half * half / 3.0)
+                    })
+                    .sum::<f64>()
+                    + missing * m * m;
+                mean[c] = m;
+            }
+        }
+        LeafBins { bins, missing, lines, total, mean, spread }
+    }
+
     /// Per channel, the mean squared difference between what a ray sees of these values'
     /// colour and the constant colour `q`: the squared bias of their mean colour against q, and
     /// their colours' variance scaled by `lines` (what averaging along the ray keeps of it;
@@ -398,26 +424,19 @@ impl LeafBins {
     /// with the variance of a uniform spread over the interval (a third of its half-width
     /// squared); a missing value, which the exact image leaves transparent, has colour 0.
     pub fn squares_against(&self, q: Rgba, lines: f64) -> Squares {
-        let total: f64 = self.bins.iter().map(|b| b.0).sum::<f64>() + self.missing;
-        if !(total > 0.0) {
-            return [0.0; 4];
+        match self.moments(lines) {
+            None => [0.0; 4],
+            Some((mean, variance)) => std::array::from_fn(|c| (mean[c] - q[c] as f64).powi(2) + variance[c]),
         }
-        let mut out = [0.0; 4];
-        for (c, o) in out.iter_mut().enumerate() {
-            let mean = self.bins.iter().map(|&(f, lo, hi)| f * 0.5 * (lo[c] + hi[c]) as f64).sum::<f64>() / total;
-            let spread = self
-                .bins
-                .iter()
-                .map(|&(f, lo, hi)| {
-                    let (mid, half) = (0.5 * (lo[c] + hi[c]) as f64, 0.5 * (hi[c] - lo[c]) as f64);
-                    f * ((mid - mean).powi(2) + half * half / 3.0)
-                })
-                .sum::<f64>()
-                + self.missing * mean * mean;
-            let bias = mean - q[c] as f64;
-            *o = bias * bias + lines.clamp(0.0, 1.0) * spread / total;
+    }
+
+    /// The mean colour and the variance a ray keeps (`squares_against` is the squared bias
+    /// against q plus the variance), per channel; None for no values.
+    pub fn moments(&self, lines: f64) -> Option<([f64; 4], [f64; 4])> {
+        if !(self.total > 0.0) {
+            return None;
         }
-        out
+        Some((self.mean, std::array::from_fn(|c| lines.clamp(0.0, 1.0) * self.spread[c] / self.total)))
     }
 }
 

@@ -94,6 +94,39 @@ pub struct Seen {
     pub attenuation: Vec<f64>,
 }
 
+/// A weighted sum of `LeafBins::squares_against` as a quadratic in the constant colour q,
+/// per channel: sum of w (m - q)^2 + w v = a q^2 - 2 b q + c.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Moments {
+    a: [f64; 4],
+    b: [f64; 4],
+    c: [f64; 4],
+}
+
+impl Moments {
+    fn add(&mut self, w: f64, bins: &LeafBins, lines: f64) {
+        if w == 0.0 {
+            return;
+        }
+        if let Some((mean, variance)) = bins.moments(lines) {
+            for k in 0..4 {
+                self.a[k] += w;
+                self.b[k] += w * mean[k];
+                self.c[k] += w * (mean[k] * mean[k] + variance[k]);
+            }
+        }
+    }
+
+    /// The squares against the constant colour `q` (at least zero: the expanded quadratic
+    /// may round below it where the bias vanishes).
+    pub fn squares_against(&self, q: super::colour::Rgba) -> Squares {
+        std::array::from_fn(|k| {
+            let q = q[k] as f64;
+            (self.a[k] * q * q - 2.0 * self.b[k] * q + self.c[k]).max(0.0)
+        })
+    }
+}
+
 /// The colour errors of one step: its path through the time tree and every leaf's value bins
 /// at the step, for the errors of items drawn at it.
 pub struct StepErrors<'a> {
@@ -144,30 +177,32 @@ impl<'a> StepErrors<'a> {
     /// its leaves, and over the slabs by its high faces where its samples interpolate the
     /// neighbours' voxels (`ColourErrors::slab_share`).
     pub fn mean_squares(&self, node: usize, value: f64) -> Squares {
-        let q = self.errors.table().at(value as f32);
+        self.node_moments(node).squares_against(self.errors.table().at(value as f32))
+    }
+
+    /// What `mean_squares` of `node` needs of its leaves and their neighbours' slabs, for any
+    /// value: each is a quadratic in the constant colour (`LeafBins::squares_against`), so
+    /// their weighted sum is one, summed once per node and evaluated for every span's mean.
+    pub fn node_moments(&self, node: usize) -> Moments {
         let under = self.errors.leaves_under(node);
         let nodes = &self.tree().octree.nodes;
+        let leaves = &self.tree().octree.leaves;
         let (lo, hi) = (nodes[node].lo, nodes[node].hi);
         let total: f64 = under.iter().map(|&(_, w)| w).sum();
-        let mut acc = [0.0; 4];
+        let mut acc = Moments::default();
         for &(leaf, w) in under {
             let l = leaf as usize;
-            let mut e = self.bins[l].squares_against(q, self.lines[l]);
+            let weight = w / total * self.attenuation[l];
+            acc.add(weight, self.bins[l], self.lines[l]);
             for (a, &n) in self.errors.neighbours(l).iter().enumerate() {
                 let inside = |n: u32| {
-                    let b = &nodes[self.tree().octree.leaves[n as usize] as usize];
+                    let b = &nodes[leaves[n as usize] as usize];
                     (0..3).all(|i| b.lo[i] >= lo[i] && b.hi[i] <= hi[i])
                 };
                 if n != u32::MAX && !inside(n) {
                     let share = self.errors.slab_share(l, a);
-                    let side = self.bins[n as usize].squares_against(q, self.lines[n as usize]);
-                    for c in 0..4 {
-                        e[c] += share * side[c];
-                    }
+                    acc.add(weight * share, self.bins[n as usize], self.lines[n as usize]);
                 }
-            }
-            for c in 0..4 {
-                acc[c] += w / total * self.attenuation[l] * e[c];
             }
         }
         acc
@@ -238,6 +273,7 @@ fn node_choices(
     let t = step.t as f64;
     let share = |b: u32| if amortize { 1.0 / (b as f64 - t + 1.0) } else { 1.0 };
     let mut all: Vec<(Choice, Item)> = Vec::new();
+    let moments = step.node_moments(node);
     for &s in &step.path {
         let item = tree.item(node, s, Kind::Mean);
         let st = tree.stat(node, s);
@@ -245,7 +281,7 @@ fn node_choices(
             all.push((Choice { error: 0.0, cost: 0.0 }, item));
             break;
         }
-        let error = squared_error(&step.mean_squares(node, st.mean), fp);
+        let error = squared_error(&moments.squares_against(step.errors.table().at(st.mean as f32)), fp);
         let cost = if cache.skipped(&item) {
             0.0
         } else if cache.has_image(&item) {

@@ -103,6 +103,9 @@ impl Problem {
 /// Lambdas from 1e-30 to 1e30 cover any ratio of error to cost units used here.
 const LAMBDA_RANGE: [f64; 2] = [-30.0, 30.0];
 const BISECTIONS: usize = 64;
+/// Bisection stops when lambda is known to 0.1% (log10 to 4e-4): nearer cuts differ in a few
+/// nodes, which the greedy pass then settles.
+const LAMBDA_PRECISION: f64 = 4e-4;
 
 /// Picks a cut and choices for `target` (see the module's comment).
 pub fn choose(problem: &Problem, target: Target) -> Picks {
@@ -124,7 +127,7 @@ pub fn choose(problem: &Problem, target: Target) -> Picks {
         Target::Cost(_) => (LAMBDA_RANGE[0], LAMBDA_RANGE[1], cheapest),
     };
     for _ in 0..BISECTIONS {
-        if (ok - bad).abs() < 1e-9 {
+        if (ok - bad).abs() < LAMBDA_PRECISION {
             break;
         }
         let mid = 0.5 * (ok + bad);

@@ -7,12 +7,14 @@
 
 use std::sync::{Arc, Mutex};
 
+use rayon::prelude::*;
+
 use super::camera::{Camera, View};
 use super::raycast::OwnedBox;
 use super::transfer::{Classifier, TransferFunction};
 use crate::error::{Error, Result};
 use crate::tsp::colour::{check_summaries, ColourErrors, ColourTable};
-use crate::tsp::plan::{Costs, Footprint, Seen};
+use crate::tsp::plan::{Costs, Footprint, Seen, ALPHA_WEIGHT};
 use crate::tsp::{Item, Tree};
 
 /// What a frame is rendered for.
@@ -362,6 +364,8 @@ pub fn seen(
     let mut lattice = vec![u32::MAX; cells[0] * cells[1] * cells[2]];
     let leaf_span = tree.time.leaf_of(t);
     let mut density = vec![0.0f64; tree.octree.leaves.len()];
+    // Premultiplied colour per unit length of a sample of the leaf's mean.
+    let mut colour = vec![[0.0f64; 3]; tree.octree.leaves.len()];
     for (l, &id) in tree.octree.leaves.iter().enumerate() {
         let node = &tree.octree.nodes[id as usize];
         let c: [usize; 3] = std::array::from_fn(|a| node.lo[a] / brick);
@@ -371,13 +375,35 @@ pub fn seen(
             // Optical depth per unit length of a sample of the leaf's mean.
             let a = (table.at(st.mean as f32)[3] as f64 * per_unit).clamp(0.0, 1.0 - 1e-9);
             density[l] = -(1.0 - a).ln() / per_unit;
+            let q = table.at(st.mean as f32);
+            colour[l] = [q[0] as f64, q[1] as f64, q[2] as f64];
         }
     }
     let l = g.voxel_length();
     let h = brick as f64 * l / 4.0; // world units a step of the coarse march
-    let (mut sum, mut count) = (vec![0.0f64; density.len()], vec![0u32; density.len()]);
+    // A step of the march through leaf l keeps keep[l] of the light and adds gain[l] (its
+    // colour q over the step: q (1 - e^-kL) / k for density k and length L) to the ray.
+    let length = h / unit;
+    let keep: Vec<f64> = density.iter().map(|&k| (-k * length).exp()).collect();
+    let gain: Vec<[f64; 3]> = density
+        .iter()
+        .zip(&colour)
+        .map(|(&k, q)| {
+            let through = if k * length > 1e-9 { -(-k * length).exp_m1() / k } else { length };
+            q.map(|v| v * through)
+        })
+        .collect();
+    let inv_brick = 1.0 / brick as f64;
+    // Per leaf: the sum over the rays that enter it of their squared transmittance there, the
+    // count of those rays, and the sum of the colour behind its front face (what the rays
+    // gather from entering it on, its own matter included, over their transmittance there: an
+    // error in opacity at its front shows or hides all of that). Rows of rays in parallel.
+    let leaves = density.len();
     let hi: [f64; 3] = std::array::from_fn(|a| (g.dims[a] - 1) as f64);
-    for j in 0..RAYS {
+    let row = |mut acc: SeenSums, j: usize| {
+        // The visits of the ray being marched: (leaf, transmittance, colour gathered so far)
+        // where each began.
+        let mut entries: Vec<(u32, f64, [f64; 3])> = Vec::new();
         for i in 0..RAYS {
             let (px, py) = ((i * view.width) / RAYS, (j * view.height) / RAYS);
             let ray = view.ray(px.min(view.width - 1), py.min(view.height - 1));
@@ -395,28 +421,82 @@ pub fn seen(
                 s0 = s0.max(u.min(v));
                 s1 = s1.min(u.max(v));
             }
-            let (mut tau, mut last) = (0.0f64, u32::MAX);
+            let (mut transmittance, mut last) = (1.0f64, u32::MAX);
+            let mut gathered = [0.0f64; 3];
+            entries.clear();
             let mut s = s0;
             while s <= s1 {
-                let p: [f64; 3] = std::array::from_fn(|a| o[a] + d[a] * s);
-                let c: [usize; 3] = std::array::from_fn(|a| ((p[a].max(0.0) as usize) / brick).min(cells[a] - 1));
+                let c: [usize; 3] =
+                    std::array::from_fn(|a| (((o[a] + d[a] * s).max(0.0) * inv_brick) as usize).min(cells[a] - 1));
                 let leaf = lattice[(c[2] * cells[1] + c[1]) * cells[0] + c[0]];
                 if leaf != u32::MAX {
+                    let lf = leaf as usize;
                     if leaf != last {
-                        let transmittance = (-tau).exp();
-                        sum[leaf as usize] += transmittance * transmittance;
-                        count[leaf as usize] += 1;
+                        entries.push((leaf, transmittance, gathered));
+                        acc.front[lf] += transmittance * transmittance;
+                        acc.count[lf] += 1;
                         last = leaf;
                     }
-                    tau += density[leaf as usize] * h / unit;
+                    for (g, q) in gathered.iter_mut().zip(gain[lf]) {
+                        *g += transmittance * q;
+                    }
+                    transmittance *= keep[lf];
                 }
                 s += h;
             }
+            for &(leaf, at, at_entry) in &entries {
+                if at > 1e-6 {
+                    for c in 0..3 {
+                        acc.behind[leaf as usize][c] += ((gathered[c] - at_entry[c]) / at).clamp(0.0, 1.0);
+                    }
+                }
+            }
         }
-    }
+        acc
+    };
+    // Fixed groups of rows, merged in order: the same sums whatever the threads.
+    let groups: Vec<SeenSums> = (0..SEEN_GROUPS)
+        .into_par_iter()
+        .map(|k| (k * RAYS / SEEN_GROUPS..(k + 1) * RAYS / SEEN_GROUPS).fold(SeenSums::new(leaves), row))
+        .collect();
+    let SeenSums { front: sum, count, behind } =
+        groups.into_iter().reduce(SeenSums::merge).expect("at least one group");
     let attenuation = sum.iter().zip(&count).map(|(&s, &n)| if n > 0 { s / n as f64 } else { 1.0 }).collect();
-    Seen { axes, attenuation }
+    // A leaf no ray crosses keeps the default weight (its error is judged as if unseen).
+    let behind = behind
+        .iter()
+        .zip(&count)
+        .map(|(b, &n)| if n > 0 { b.map(|v| v / n as f64) } else { [ALPHA_WEIGHT; 3] })
+        .collect();
+    Seen { axes, attenuation, behind }
 }
+
+/// `seen`'s sums per leaf over a set of rays.
+struct SeenSums {
+    front: Vec<f64>,
+    count: Vec<u32>,
+    behind: Vec<[f64; 3]>,
+}
+
+impl SeenSums {
+    fn new(leaves: usize) -> SeenSums {
+        SeenSums { front: vec![0.0; leaves], count: vec![0; leaves], behind: vec![[0.0; 3]; leaves] }
+    }
+
+    fn merge(mut self, other: SeenSums) -> SeenSums {
+        for l in 0..self.front.len() {
+            self.front[l] += other.front[l];
+            self.count[l] += other.count[l];
+            for c in 0..3 {
+                self.behind[l][c] += other.behind[l][c];
+            }
+        }
+        self
+    }
+}
+
+/// Groups of rows of the coarse march taken in parallel.
+const SEEN_GROUPS: usize = 4;
 
 /// Rays per image side of the coarse march that estimates what lies in front of each leaf.
 const RAYS: usize = 48;

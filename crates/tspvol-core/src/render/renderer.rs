@@ -318,7 +318,10 @@ impl Renderer {
         let l = tree.grid.voxel_length();
         let unit = s.transfer.unit.unwrap_or(l);
         let fp = self.quality.footprints(p.key, || footprints(tree, &s.camera, &p.view, unit, p.dt as f64));
-        let seen = seen(tree, &s.camera, &p.view, errors.table(), t, p.dt as f64 / unit, unit);
+        let (seen, ()) = rayon::join(
+            || seen(tree, &s.camera, &p.view, errors.table(), t, p.dt as f64 / unit, unit),
+            || StepErrors::prepare(&errors, t),
+        );
         let step = StepErrors::new(&errors, t, Some(&seen));
         let pixels = p.view.width * p.view.height;
         let order = p.view.order();

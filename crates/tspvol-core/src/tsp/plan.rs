@@ -6,13 +6,13 @@
 //! (`Cache`) and what work costs on this machine (`Costs`).
 //!
 //! Predicted error: an item's colour error per channel (`colour`, RMS premultiplied RGBA per
-//! unit length) times the mean length of the rays through its box gives the error of each of
-//! its pixels (at most 1); the frame's error is the sum over items of the squared error over
-//! their pixels and the three colour channels, so that its mean over the image's pixels and
-//! channels is the predicted MSE of the frame against the exact one, and its PSNR
-//! 10 log10(1 / MSE). Errors of items that overlap on screen are added as if independent
-//! (in squares); the opacity in front of an item is not known before rendering and is taken
-//! as none, which overestimates the error of what lies behind.
+//! unit length) times the length of the rays through its box that shows (`visible_depth`)
+//! gives the error of each of its pixels (at most 1), its opacity error counting as the colour
+//! behind it (`Seen`); the frame's error is the sum over items of the squared error over their
+//! pixels and the three colour channels, so that its mean over the image's pixels and channels
+//! is the model's MSE of the frame against the exact one, and its PSNR 10 log10(1 / MSE) less
+//! `MARGIN_DB`. Errors of items that overlap on screen are added as if independent (in
+//! squares); what lies in front of each leaf comes from a coarse march (`Seen`).
 
 use rayon::prelude::*;
 
@@ -22,8 +22,9 @@ use super::traverse::ViewOrder;
 use super::{Item, Kind, Tree};
 
 /// How much an error in an item's opacity counts in each colour channel beside the channel's
-/// own error: a change of opacity changes how much of what lies behind shows, in proportion to
-/// its colour, which is not known before rendering; half of full intensity.
+/// own error where nothing is known of what lies behind it: a change of opacity changes how
+/// much of what lies behind shows, in proportion to its colour; half of full intensity. With a
+/// view (`Seen::behind`) the colour behind each leaf is estimated instead.
 pub const ALPHA_WEIGHT: f64 = 0.5;
 
 /// What the view says of one node.
@@ -65,33 +66,64 @@ pub trait Cache: Sync {
 /// The squared error an item with colour errors `e2` (per channel, squares) adds to the frame,
 /// summed over its pixels and the three colour channels.
 pub fn squared_error(e2: &Squares, fp: &Footprint) -> f64 {
-    let alpha = ALPHA_WEIGHT * e2[3].sqrt();
-    (0..3).map(|c| (fp.depth * (e2[c].sqrt() + alpha)).min(1.0).powi(2)).sum::<f64>() * fp.area
+    squared_error_over(e2, fp.area, fp.depth, [ALPHA_WEIGHT; 3])
 }
 
-/// The PSNR in dB of a frame of `pixels` pixels whose squared error (summed over pixels and
-/// colour channels, as `squared_error` gives it) is `error`; +inf for no error.
+/// `squared_error` over `area` pixels whose rays see `depth` units of the item, with
+/// `behind` the colour that shows through it (what an error in its opacity shows of, per
+/// channel).
+fn squared_error_over(e2: &Squares, area: f64, depth: f64, behind: [f64; 3]) -> f64 {
+    let alpha = e2[3].sqrt();
+    (0..3).map(|c| (depth * (e2[c].sqrt() + behind[c] * alpha)).min(1.0).powi(2)).sum::<f64>() * area
+}
+
+/// How deep a ray sees into `depth` units of matter of optical density `density` per unit
+/// length: the integral of its transmittance, (1 - exp(-density depth)) / density. An error at
+/// depth s within an item shows through the item's own matter in front of it.
+pub fn visible_depth(depth: f64, density: f64) -> f64 {
+    let tau = density * depth;
+    if tau > 1e-6 {
+        -(-tau).exp_m1() / density
+    } else {
+        depth
+    }
+}
+
+/// The margin in dB between the model's estimate of a frame's PSNR and the PSNR predicted:
+/// the model (the items' squared errors) is an estimate, not a bound, and a planner that picks
+/// the cheapest items within a budget picks those whose errors it underestimates. Measured on
+/// the benchmark's four animations at targets of 35, 40 and 45 dB, with the model's estimate as
+/// the prediction: the median frame measured 0.4 dB above it, 5% of frames 1.6 dB or more
+/// below it, 1% 2.0 dB.
+pub const MARGIN_DB: f64 = 2.0;
+
+/// The predicted PSNR in dB of a frame of `pixels` pixels whose squared error (summed over
+/// pixels and colour channels, as `squared_error` gives it) is `error`, `MARGIN_DB` below the
+/// model's estimate; +inf for no error.
 pub fn psnr(error: f64, pixels: usize) -> f64 {
     if error <= 0.0 {
         f64::INFINITY
     } else {
-        10.0 * (3.0 * pixels as f64 / error).log10()
+        10.0 * (3.0 * pixels as f64 / error).log10() - MARGIN_DB
     }
 }
 
-/// The squared error a PSNR of `db` allows a frame of `pixels` pixels.
+/// The squared error a predicted PSNR of `db` allows a frame of `pixels` pixels (`psnr`'s
+/// inverse).
 pub fn error_budget(db: f64, pixels: usize) -> f64 {
-    3.0 * pixels as f64 * 10f64.powf(-db / 10.0)
+    3.0 * pixels as f64 * 10f64.powf(-(db + MARGIN_DB) / 10.0)
 }
 
 /// What the view adds to the colour errors of a step: how much of each brick's variance a ray
 /// keeps (the summary's line ratios along x, y and z weighted by the squared components of the
-/// view direction in voxel space), and per leaf the square of the transmittance in front of
-/// it (1: nothing in front).
+/// view direction in voxel space), per leaf the square of the transmittance in front of it
+/// (1: nothing in front) and the colour behind it (premultiplied RGB that the rays leaving it
+/// gather, over their transmittance there: what an error in its opacity shows more or less of).
 #[derive(Clone, Debug, Default)]
 pub struct Seen {
     pub axes: [f64; 3],
     pub attenuation: Vec<f64>,
+    pub behind: Vec<[f64; 3]>,
 }
 
 /// A weighted sum of `LeafBins::squares_against` as a quadratic in the constant colour q,
@@ -135,9 +167,10 @@ pub struct StepErrors<'a> {
     /// Spans containing t, from the root span to `[t, t]`.
     pub path: Vec<usize>,
     bins: Vec<&'a LeafBins>,
-    /// Per leaf: the line ratio its rays keep and its attenuation.
+    /// Per leaf: the line ratio its rays keep, its attenuation and the colour behind it.
     lines: Vec<f64>,
     attenuation: Vec<f64>,
+    behind: Vec<[f64; 3]>,
     /// The weights of the axes' line ratios.
     axes: [f64; 3],
 }
@@ -146,13 +179,9 @@ impl<'a> StepErrors<'a> {
     /// The step's errors as `seen` (None: along no axis in particular, nothing in front).
     pub fn new(errors: &'a ColourErrors, t: usize, seen: Option<&Seen>) -> StepErrors<'a> {
         let tree = errors.tree();
-        let mut path = vec![0];
-        while !tree.time.span(*path.last().expect("the root span")).is_leaf() {
-            path.push(tree.time.child_containing(*path.last().expect("a span"), t));
-        }
-        let leaf_span = *path.last().expect("a leaf span");
+        let path = Self::path(errors, t);
         let leaves = tree.octree.leaves.len();
-        let bins: Vec<&LeafBins> = (0..leaves).into_par_iter().map(|l| errors.leaf_bins(l, leaf_span)).collect();
+        let bins = Self::bins(errors, *path.last().expect("a leaf span"));
         let axes = seen.map_or([1.0 / 3.0; 3], |s| {
             let total: f64 = s.axes.iter().sum();
             if total > 0.0 {
@@ -166,7 +195,31 @@ impl<'a> StepErrors<'a> {
             Some(s) if s.attenuation.len() == leaves => s.attenuation.clone(),
             _ => vec![1.0; leaves],
         };
-        StepErrors { errors, t, path, bins, lines, attenuation, axes }
+        let behind = match seen {
+            Some(s) if s.behind.len() == leaves => s.behind.clone(),
+            _ => vec![[ALPHA_WEIGHT; 3]; leaves],
+        };
+        StepErrors { errors, t, path, bins, lines, attenuation, behind, axes }
+    }
+
+    /// Makes the bins of every leaf at step t (kept by `errors`), which `new` reads: the most
+    /// of its work, which needs no view (so that it can run beside `seen`).
+    pub fn prepare(errors: &ColourErrors, t: usize) {
+        Self::bins(errors, *Self::path(errors, t).last().expect("a leaf span"));
+    }
+
+    /// The spans containing t, from the root span to `[t, t]`.
+    fn path(errors: &ColourErrors, t: usize) -> Vec<usize> {
+        let tree = errors.tree();
+        let mut path = vec![0];
+        while !tree.time.span(*path.last().expect("the root span")).is_leaf() {
+            path.push(tree.time.child_containing(*path.last().expect("a span"), t));
+        }
+        path
+    }
+
+    fn bins(errors: &ColourErrors, leaf_span: usize) -> Vec<&LeafBins> {
+        (0..errors.tree().octree.leaves.len()).into_par_iter().map(|l| errors.leaf_bins(l, leaf_span)).collect()
     }
 
     fn tree(&self) -> &Tree {
@@ -213,6 +266,64 @@ impl<'a> StepErrors<'a> {
     fn reuse_span(&self, a: u32) -> usize {
         let tree = self.tree();
         *self.path.iter().rev().find(|&&s| tree.time.span(s).a == a).expect("every item's span is on the path")
+    }
+
+    /// The optical density per unit length (opacity per unit length, a lower bound of it) of
+    /// `node`'s voxels at step t: the mean over its leaves of their values' opacity.
+    pub fn node_density(&self, node: usize) -> f64 {
+        self.over_leaves(node, |l| self.bins[l].moments(0.0).map_or(0.0, |(mean, _)| mean[3]))
+    }
+
+    /// The colour behind `node`'s leaves, their mean.
+    pub fn node_behind(&self, node: usize) -> [f64; 3] {
+        std::array::from_fn(|c| self.over_leaves(node, |l| self.behind[l][c]))
+    }
+
+    /// The mean of `f` over `node`'s leaves, weighted by their share of its voxels.
+    fn over_leaves(&self, node: usize, f: impl Fn(usize) -> f64) -> f64 {
+        let (mut sum, mut total) = (0.0, 0.0);
+        for &(leaf, w) in self.errors.leaves_under(node) {
+            total += w;
+            sum += w * f(leaf as usize);
+        }
+        if total > 0.0 {
+            sum / total
+        } else {
+            0.0
+        }
+    }
+
+    /// The squared error `item` adds to the frame drawn at step t over its footprint `fp`
+    /// (`squared_error` of `item_squares`): a MEAN item's error shows through the lesser of the
+    /// density of the exact voxels and of its own colour (`visible_depth`).
+    pub fn item_error(&self, item: &Item, fp: &Footprint) -> f64 {
+        match item.kind {
+            Kind::Mean => {
+                let st = self.tree().stat(item.node as usize, item.span as usize);
+                if st.is_empty() {
+                    return 0.0;
+                }
+                let node = item.node as usize;
+                let seen = (self.node_density(node), self.node_behind(node));
+                self.mean_error(&self.node_moments(node), seen, st.mean, fp)
+            }
+            // A reused image's opacity errors are where matter moved (a front passing), whose
+            // surroundings the coarse march of step t's leaf means does not resolve: at least
+            // the default weight.
+            Kind::Data => {
+                let leaf = self.tree().octree.nodes[item.node as usize].leaf as usize;
+                let behind = self.behind[leaf].map(|b| b.max(ALPHA_WEIGHT));
+                squared_error_over(&self.item_squares(item), fp.area, fp.depth, behind)
+            }
+        }
+    }
+
+    /// `item_error` of a MEAN item of value `value`, from its node's moments, density and the
+    /// colour behind it.
+    fn mean_error(&self, moments: &Moments, (density, behind): (f64, [f64; 3]), value: f64, fp: &Footprint) -> f64 {
+        let q = self.errors.table().at(value as f32);
+        let depth = visible_depth(fp.depth, density.min(q[3] as f64));
+        squared_error_over(&moments.squares_against(q), fp.area, depth, behind)
     }
 
     /// The colour errors of `item` drawn at step t: MEAN against step t's voxels, DATA of an
@@ -273,7 +384,7 @@ fn node_choices(
     let t = step.t as f64;
     let share = |b: u32| if amortize { 1.0 / (b as f64 - t + 1.0) } else { 1.0 };
     let mut all: Vec<(Choice, Item)> = Vec::new();
-    let moments = step.node_moments(node);
+    let (moments, seen) = (step.node_moments(node), (step.node_density(node), step.node_behind(node)));
     for &s in &step.path {
         let item = tree.item(node, s, Kind::Mean);
         let st = tree.stat(node, s);
@@ -281,7 +392,7 @@ fn node_choices(
             all.push((Choice { error: 0.0, cost: 0.0 }, item));
             break;
         }
-        let error = squared_error(&moments.squares_against(step.errors.table().at(st.mean as f32)), fp);
+        let error = step.mean_error(&moments, seen, st.mean, fp);
         let cost = if cache.skipped(&item) {
             0.0
         } else if cache.has_image(&item) {
@@ -315,7 +426,7 @@ fn node_choices(
             let item = tree.item(node, step.reuse_span(a), Kind::Data);
             let skipped = cache.skipped(&item);
             if skipped || cache.has_image(&item) {
-                let error = squared_error(&step.item_squares(&item), fp);
+                let error = step.item_error(&item, fp);
                 all.push((Choice { error, cost: if skipped { 0.0 } else { composite } }, item));
             }
         }
@@ -362,7 +473,7 @@ pub fn plan(
 
 /// The predicted squared error of a frame of `items` at the step (any selection).
 pub fn frame_error(step: &StepErrors, items: &[Item], footprints: &[Footprint]) -> f64 {
-    items.par_iter().map(|item| squared_error(&step.item_squares(item), &footprints[item.node as usize])).sum()
+    items.par_iter().map(|item| step.item_error(item, &footprints[item.node as usize])).sum()
 }
 
 #[cfg(test)]

@@ -467,23 +467,35 @@ impl March<'_> {
     }
 }
 
-/// What the march accumulates over `n` samples of one constant classified value `sample`
-/// (premultiplied), in closed form, stopping where the march would.
-pub fn constant_run(sample: [f32; 4], n: i32, termination: f32) -> [f32; 4] {
-    let a = sample[3] as f64;
-    if n <= 0 || a <= 0.0 {
-        return [0.0; 4];
+/// What the march accumulates over runs of samples of one constant classified value `sample`
+/// (premultiplied), in closed form, stopping where the march would: `of(n)` for a run of n
+/// samples (a MEAN item's pixel), where the march stops worked out once.
+#[derive(Clone, Copy, Debug)]
+pub struct ConstantRun {
+    sample: [f32; 4],
+    a: f64,
+    /// The samples after which the march stops (the first that brings the opacity to the
+    /// threshold), for an opacity below 1.
+    stop: f64,
+}
+
+impl ConstantRun {
+    pub fn new(sample: [f32; 4], termination: f32) -> ConstantRun {
+        let a = sample[3] as f64;
+        let stop = if a > 0.0 && a < 1.0 { ((1.0 - termination as f64).ln() / (1.0 - a).ln()).ceil().max(1.0) } else { 1.0 };
+        ConstantRun { sample, a, stop }
     }
-    let n = if a >= 1.0 {
-        1
-    } else {
-        // The march stops after the first sample that brings the opacity to the threshold.
-        let stop = ((1.0 - termination as f64).ln() / (1.0 - a).ln()).ceil().max(1.0);
-        (n as f64).min(stop) as i32
-    };
-    let opacity = 1.0 - (1.0 - a).powi(n);
-    let scale = (opacity / a) as f32;
-    [sample[0] * scale, sample[1] * scale, sample[2] * scale, opacity as f32]
+
+    pub fn of(&self, n: i32) -> [f32; 4] {
+        let (sample, a) = (self.sample, self.a);
+        if n <= 0 || a <= 0.0 {
+            return [0.0; 4];
+        }
+        let n = if a >= 1.0 { 1 } else { (n as f64).min(self.stop) as i32 };
+        let opacity = 1.0 - (1.0 - a).powi(n);
+        let scale = (opacity / a) as f32;
+        [sample[0] * scale, sample[1] * scale, sample[2] * scale, opacity as f32]
+    }
 }
 
 #[cfg(test)]

@@ -16,7 +16,7 @@ use super::composite::{
 use super::image_cache::{lock, read_brick, CacheKey, Cached, SharedCache};
 use super::prefetch::{PrefetchJob, Prefetcher};
 use super::quality::{colour_errors, footprints, seen, Quality, QualityState, Work};
-use super::raycast::{constant_run, March, OwnedBox, Skip, Taken};
+use super::raycast::{ConstantRun, March, OwnedBox, Skip, Taken};
 use super::reference::render_reference;
 use super::settings::Mode;
 use super::transfer::{Classifier, Shading, TransferFunction};
@@ -742,7 +742,7 @@ impl Renderer {
             }
             Kind::Mean => {
                 let mean = tree.stat(item.node as usize, item.span as usize).mean as f32;
-                let sample = p.classifier.classify(mean).unwrap_or([0.0; 4]);
+                let run = ConstantRun::new(p.classifier.classify(mean).unwrap_or([0.0; 4]), p.termination);
                 image.pixels.par_chunks_mut(width).enumerate().for_each(|(row, out)| {
                     if cancel.is_set() {
                         return;
@@ -750,7 +750,7 @@ impl Renderer {
                     for (col, px) in out.iter_mut().enumerate() {
                         let ray = p.view.ray(x0 + col, y0 + row);
                         if let Some((k0, k1)) = bounds.samples(&ray, p.dt) {
-                            *px = constant_run(sample, k1 - k0 + 1, p.termination);
+                            *px = run.of(k1 - k0 + 1);
                         }
                     }
                 });

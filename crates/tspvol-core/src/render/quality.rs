@@ -505,6 +505,63 @@ const RAYS: usize = 48;
 mod tests {
     use super::*;
 
+    /// Two leaves along z, seen down the z axis from above: the front one (z >= 16) of value
+    /// `front`, the back one of 1. Values above 0.5 have opacity k per unit length and colour
+    /// q; below, nothing.
+    fn two_leaves(front: f32) -> (Seen, usize, usize, f64, f64) {
+        use crate::tsp::build::{build, BuildOptions};
+        use crate::tsp::Metric;
+        use crate::volume::{Grid, MemorySeries};
+        let dims = [16, 16, 32];
+        let plane = dims[0] * dims[1];
+        let data = (0..plane * dims[2]).map(|i| if i / plane < 16 { 1.0 } else { front }).collect();
+        let series = MemorySeries::new(Grid::new(dims, [1.0; 3], [0.0; 3]).unwrap(), 1, data).unwrap();
+        let tree = build(&series, BuildOptions { brick: 16, metric: Metric::Range }, &|_, _| {}).unwrap().0;
+        let (k, q) = (0.05f32, 0.8f32);
+        let rgba = Arc::new(move |v: f32| if v > 0.5 { [q * k, q * k, q * k, k] } else { [0.0; 4] });
+        let table = ColourTable::new(rgba, [0.0, 1.0], &[0.5]);
+        let camera = Camera::orbit(&tree.grid, 0.0, 0.0, 1.0, None).unwrap();
+        let view = View::new(&camera, &tree.grid, 32, 32).unwrap();
+        let per_unit = 0.5;
+        let seen = seen(&tree, &camera, &view, &table, 0, per_unit, 1.0);
+        let leaf = |z0: usize| tree.octree.leaves.iter().position(|&id| tree.octree.nodes[id as usize].lo[2] == z0).unwrap();
+        // The march's density: the optical depth of a sample over its length.
+        let density = -(1.0 - (k as f64 * per_unit)).ln() / per_unit;
+        (seen, leaf(16), leaf(0), density, (q * k) as f64)
+    }
+
+    #[test]
+    fn the_colour_behind_a_leaf_is_what_the_rays_gather_from_it_on_in_closed_form() {
+        // The march takes steps of a quarter brick (4 units): 4 steps a leaf, give or take one
+        // where a ray enters on a step's edge. Behind a leaf of n steps of density d and colour
+        // c per unit length: c (1 - e^-4dn) / d.
+        let gathered = |n: f64, d: f64, c: f64| c * (1.0 - (-4.0 * d * n).exp()) / d;
+        let (seen, front, back, d, c) = two_leaves(0.0);
+        let (lo, hi) = (gathered(3.0, d, c), gathered(5.0, d, c));
+        for leaf in [front, back] {
+            // Nothing in front of either, and the back leaf's colour behind both (the front
+            // one's own matter is transparent).
+            assert_eq!(seen.attenuation[leaf], 1.0);
+            for v in seen.behind[leaf] {
+                assert!(v > lo && v < hi, "leaf {leaf}: {v} not in ({lo}, {hi})");
+            }
+        }
+        assert_eq!(seen.behind[front], seen.behind[back]);
+        // Both leaves visible: behind the front one, its own matter and what shows through it
+        // of the back one (the whole column); the back one seen through the front one.
+        let (seen, front, back, d, c) = two_leaves(1.0);
+        let column = gathered(8.0, d, c);
+        for v in seen.behind[front] {
+            assert!((v - column).abs() < 0.1 * column, "{v} against {column}");
+        }
+        for v in seen.behind[back] {
+            assert!(v > gathered(3.0, d, c) && v < gathered(5.0, d, c));
+        }
+        let t2 = seen.attenuation[back];
+        assert!(t2 > (-2.0 * 4.0 * d * 5.0).exp() && t2 < (-2.0 * 4.0 * d * 3.0).exp(), "{t2}");
+        assert_eq!(seen.attenuation[front], 1.0);
+    }
+
     #[test]
     fn a_kept_plan_serves_only_its_settings_target_and_span_and_only_while_it_meets_the_target() {
         use crate::tsp::Kind;

@@ -301,7 +301,9 @@ def test_viewer_in_chromium(browser, page, url, tmp_path):
                            timeout=TIMEOUT_MS)
     page.wait_for_function("/measured/.test(document.getElementById('ov-step').textContent)", timeout=TIMEOUT_MS)
     label = page.inner_text("#ov-step")
-    e = httpx.get(url + "api/error?" + urlencode({**query(page), "sid": "check"}), timeout=30).json()
+    # A frame planned for a target depends on what its renderer holds (a cached image costs
+    # less, a plan is kept while it meets the target): the page's own session measures it.
+    e = httpx.get(url + "api/error?" + urlencode(query(page)), timeout=30).json()
     assert page.inner_text("#psnr-num") == "35 dB" and "target 35 dB" in label
     shown = re.search(r"predicted ([0-9.]+) dB", label)  # none when the plan drew the exact frame
     predicted = math.inf if shown is None else float(shown.group(1))

@@ -21,11 +21,8 @@ import ctypes.util
 import importlib.util
 import json
 import os
-import queue
-import subprocess
 import sys
 import tempfile
-import threading
 import time
 from pathlib import Path
 
@@ -35,6 +32,7 @@ import tspvol
 from tspvol.quality import over_black
 
 import ceiling
+from process import JsonLinesProcess, ProcessFailed
 from common import (RESULTS, ROOT, STEP, Look, camera, camera_json, cpu_count, load_average, look_for, median,
                     msps_per_core, quality, renderer, rotated, save_png, take_turns)
 
@@ -69,12 +67,15 @@ def unavailable(name: str) -> str | None:
     return None
 
 
-class PeerFailed(Exception):
-    pass
+def vtk_env() -> dict[str, str]:
+    """What a VTK process needs in its environment: the off-screen window this machine runs."""
+    window = opengl_window()
+    return {"VTK_DEFAULT_OPENGL_WINDOW": window} if window else {}
 
 
 class Peer:
-    """A peer renderer's process, asked for one frame at a time."""
+    """A peer renderer's process, asked for one frame at a time; once it fails, it answers None
+    and keeps the error."""
 
     def __init__(self, name: str, data_path: Path, look: Look, size: int, work: Path):
         self.name = name
@@ -82,62 +83,23 @@ class Peer:
         spec_path = work / f"{name}.json"
         spec_path.write_text(json.dumps({"renderer": name, "data": str(data_path), "width": size, "height": size,
                                          "look": look.to_json(), "step": STEP}))
-        env = dict(os.environ)
-        if opengl_window():
-            env["VTK_DEFAULT_OPENGL_WINDOW"] = opengl_window()
-        self.stderr_path = work / f"{name}.stderr"
-        self._stderr = open(self.stderr_path, "w")
-        self.proc = subprocess.Popen([sys.executable, str(WORKER), str(spec_path)], stdin=subprocess.PIPE,
-                                     stdout=subprocess.PIPE, stderr=self._stderr, text=True, env=env)
-        self._lines: queue.Queue = queue.Queue()
-        threading.Thread(target=self._pump, daemon=True).start()
-        self._call(None)
-
-    def _pump(self) -> None:
-        for line in self.proc.stdout:
-            if line.startswith("@@ "):
-                self._lines.put(json.loads(line[3:]))
-        self._lines.put(None)  # the process ended
-
-    def _call(self, request: dict | None) -> dict:
-        if request is not None:
-            self.proc.stdin.write(json.dumps(request) + "\n")
-            self.proc.stdin.flush()
-        try:
-            answer = self._lines.get(timeout=PEER_TIMEOUT_S)
-        except queue.Empty:
-            raise PeerFailed(f"no answer in {PEER_TIMEOUT_S} s") from None
-        if answer is None:
-            self.proc.wait()
-            tail = [line for line in self.stderr_path.read_text().splitlines() if line.strip()][-2:]
-            raise PeerFailed(f"exit code {self.proc.returncode}: " + " | ".join(tail))
-        return answer
+        self.process = JsonLinesProcess([str(WORKER), str(spec_path)], work, name, PEER_TIMEOUT_S, vtk_env())
 
     def ask(self, request: dict) -> dict | None:
         """The answer, or None once the peer has failed (its error kept)."""
         if self.error:
             return None
         try:
-            return self._call(request)
-        except (PeerFailed, OSError) as e:
+            return self.process.ask(request)
+        except (ProcessFailed, OSError) as e:
             self.error = str(e)
-            self.close()
+            self.process.close()
             return None
 
     def finish(self) -> dict:
         info = self.ask({"finish": True}) or {}
-        self.close()
+        self.process.close()
         return info
-
-    def close(self) -> None:
-        if self.proc.poll() is None:
-            try:
-                self.proc.stdin.close()
-                self.proc.wait(timeout=10)
-            except (OSError, subprocess.TimeoutExpired):
-                self.proc.kill()
-                self.proc.wait()
-        self._stderr.close()
 
 
 def start_peers(data_path: Path, look: Look, size: int, work: Path, only) -> tuple[dict, dict]:
@@ -148,7 +110,7 @@ def start_peers(data_path: Path, look: Look, size: int, work: Path, only) -> tup
         if why is None:
             try:
                 running[name] = Peer(name, data_path, look, size, work)
-            except (PeerFailed, OSError) as e:
+            except (ProcessFailed, OSError) as e:
                 why = str(e)
         if why is not None:
             errors[name] = {"ok": False, "error": why}

@@ -29,14 +29,11 @@ import argparse
 import json
 import math
 import os
-import queue
 import resource
 import shutil
 import statistics
-import subprocess
 import sys
 import tempfile
-import threading
 import time
 from pathlib import Path
 
@@ -45,7 +42,8 @@ import numpy as np
 import tspvol
 from tspvol.demo import black_rgb
 
-from peers import opengl_window, unavailable
+from peers import unavailable, vtk_env
+from process import JsonLinesProcess
 
 HERE = Path(__file__).resolve().parent
 VTK_WORKER = HERE / "speed_vtk.py"
@@ -135,62 +133,12 @@ def vtk_missing() -> str | None:
     return unavailable("vtk_cpu")
 
 
-class Worker:
-    """A renderer in a process of its own, asked for one thing at a time (JSON lines)."""
-
-    def __init__(self, argv: list[str], work: Path, name: str):
-        env = dict(os.environ)
-        if opengl_window():
-            env["VTK_DEFAULT_OPENGL_WINDOW"] = opengl_window()
-        self.stderr_path = work / f"{name}.stderr"
-        self._stderr = open(self.stderr_path, "w")
-        self.proc = subprocess.Popen([sys.executable, *argv], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                                     stderr=self._stderr, text=True, env=env)
-        self._lines: queue.Queue = queue.Queue()
-        threading.Thread(target=self._pump, daemon=True).start()
-        self.ask(None)
-
-    def _pump(self) -> None:
-        for line in self.proc.stdout:
-            if line.startswith("@@ "):
-                self._lines.put(json.loads(line[3:]))
-        self._lines.put(None)
-
-    def ask(self, request: dict | None) -> dict:
-        if request is not None:
-            self.proc.stdin.write(json.dumps(request) + "\n")
-            self.proc.stdin.flush()
-        try:
-            answer = self._lines.get(timeout=TIMEOUT_S)
-        except queue.Empty:
-            raise RuntimeError(f"no answer in {TIMEOUT_S} s") from None
-        if answer is None:
-            self.proc.wait()
-            tail = [line for line in self.stderr_path.read_text().splitlines() if line.strip()][-3:]
-            raise RuntimeError(f"worker exited with {self.proc.returncode}: " + " | ".join(tail))
-        return answer
-
-    def finish(self) -> dict:
-        info = self.ask({"finish": True})
-        self.close()
-        return info
-
-    def close(self) -> None:
-        if self.proc.poll() is None:
-            try:
-                self.proc.stdin.close()
-                self.proc.wait(timeout=30)
-            except (OSError, subprocess.TimeoutExpired):
-                self.proc.kill()
-                self.proc.wait()
-        self._stderr.close()
-
-
-def start_vtk(data: Path, look: dict, size: int, step: float, shading: bool, work: Path, name: str) -> Worker:
+def start_vtk(data: Path, look: dict, size: int, step: float, shading: bool, work: Path,
+              name: str) -> JsonLinesProcess:
     spec = work / f"{name}.json"
     spec.write_text(json.dumps({"data": str(data), "width": size, "height": size, "look": look, "step": step,
                                 "shading": shading, "threads": THREADS}))
-    return Worker([str(VTK_WORKER), str(spec)], work, name)
+    return JsonLinesProcess([str(VTK_WORKER), str(spec)], work, name, TIMEOUT_S, vtk_env())
 
 
 def tspvol_worker_main(spec_path: str) -> None:
@@ -395,7 +343,7 @@ def part_large(quick: bool, work: Path) -> dict:
                                 "memory_budget": budget}))
     out: dict = {"shape": [1, n, n, n], "size": size, "fov": fov, "step": 1.0, "shading": True, "raw_mb": raw_mb,
                  "padded_mb": padded_mb, "memory_budget_mb": budget / 2**20, "frames": len(cams)}
-    ours = Worker([str(Path(__file__).resolve()), "--worker", str(spec)], work, "large_tspvol")
+    ours = JsonLinesProcess([str(Path(__file__).resolve()), "--worker", str(spec)], work, "large_tspvol", TIMEOUT_S)
     why = vtk_missing()
     vtk = None
     if why is None:

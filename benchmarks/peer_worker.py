@@ -22,6 +22,55 @@ def cpu_threads() -> int:
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
 
 
+def volume_property(look: dict, shading: dict | None = None):
+    """VTK's volume property for a look (colour table over its range, opacity points in alpha per
+    unit world length, unit distance 1): linear interpolation, Blinn-Phong with ``shading``
+    (ambient, diffuse, specular, power, with VTK's head light) or none."""
+    from vtkmodules.vtkCommonDataModel import vtkPiecewiseFunction
+    from vtkmodules.vtkRenderingCore import vtkColorTransferFunction, vtkVolumeProperty
+
+    lo, hi = look["range"]
+    table = np.asarray(look["table"], dtype=np.float64)
+    colour = vtkColorTransferFunction()
+    for i, rgb in enumerate(table):
+        colour.AddRGBPoint(lo + (hi - lo) * i / (len(table) - 1), *rgb)
+    opacity = vtkPiecewiseFunction()  # clamps beyond its end points, as tspvol does
+    for value, alpha in look["opacity"]:
+        opacity.AddPoint(value, alpha)
+    prop = vtkVolumeProperty()
+    prop.SetColor(colour)
+    prop.SetScalarOpacity(opacity)
+    prop.SetScalarOpacityUnitDistance(1.0)  # alpha per unit world length
+    prop.SetInterpolationTypeToLinear()
+    if shading:
+        prop.ShadeOn()
+        prop.SetAmbient(shading["ambient"])
+        prop.SetDiffuse(shading["diffuse"])
+        prop.SetSpecular(shading["specular"])
+        prop.SetSpecularPower(shading["power"])
+    else:
+        prop.ShadeOff()
+    return prop
+
+
+def offscreen_window(mapper, prop, width: int, height: int):
+    """(renderer, window): a volume of ``mapper`` and ``prop`` over black, in an off-screen
+    window of that size."""
+    from vtkmodules.vtkRenderingCore import vtkRenderer, vtkRenderWindow, vtkVolume
+
+    volume = vtkVolume()
+    volume.SetMapper(mapper)
+    volume.SetProperty(prop)
+    renderer = vtkRenderer()
+    renderer.AddVolume(volume)
+    renderer.SetBackground(0.0, 0.0, 0.0)
+    window = vtkRenderWindow()
+    window.SetOffScreenRendering(1)
+    window.AddRenderer(renderer)
+    window.SetSize(width, height)
+    return renderer, window
+
+
 class VtkPeer:
     """VTK's fixed-point CPU ray caster or its GPU ray caster, off screen, one ray per pixel,
     a fixed sample distance, opacity per unit world length (unit distance 1)."""
@@ -29,9 +78,6 @@ class VtkPeer:
     def __init__(self, spec: dict, gpu: bool):
         from vtkmodules import vtkRenderingOpenGL2, vtkRenderingVolumeOpenGL2  # noqa: F401 (factories)
         from vtkmodules.vtkCommonCore import vtkVersion
-        from vtkmodules.vtkRenderingCore import (vtkColorTransferFunction, vtkRenderer, vtkRenderWindow, vtkVolume,
-                                                 vtkVolumeProperty)
-        from vtkmodules.vtkCommonDataModel import vtkPiecewiseFunction
         from vtkmodules.vtkRenderingVolume import vtkFixedPointVolumeRayCastMapper, vtkGPUVolumeRayCastMapper
 
         self.width, self.height = spec["width"], spec["height"]
@@ -43,31 +89,7 @@ class VtkPeer:
             mapper.SetImageSampleDistance(1.0)  # one ray per pixel
             if spec.get("threads"):
                 mapper.SetNumberOfThreads(int(spec["threads"]))
-        look = spec["look"]
-        lo, hi = look["range"]
-        table = np.asarray(look["table"], dtype=np.float64)
-        colour = vtkColorTransferFunction()
-        for i, rgb in enumerate(table):
-            colour.AddRGBPoint(lo + (hi - lo) * i / (len(table) - 1), *rgb)
-        opacity = vtkPiecewiseFunction()  # clamps beyond its end points, as tspvol does
-        for value, alpha in look["opacity"]:
-            opacity.AddPoint(value, alpha)
-        prop = vtkVolumeProperty()
-        prop.SetColor(colour)
-        prop.SetScalarOpacity(opacity)
-        prop.SetScalarOpacityUnitDistance(1.0)  # alpha per unit world length
-        prop.SetInterpolationTypeToLinear()
-        prop.ShadeOff()
-        volume = vtkVolume()
-        volume.SetMapper(mapper)
-        volume.SetProperty(prop)
-        renderer = vtkRenderer()
-        renderer.AddVolume(volume)
-        renderer.SetBackground(0.0, 0.0, 0.0)
-        window = vtkRenderWindow()
-        window.SetOffScreenRendering(1)
-        window.AddRenderer(renderer)
-        window.SetSize(self.width, self.height)
+        renderer, window = offscreen_window(mapper, volume_property(spec["look"]), self.width, self.height)
         self.mapper, self.renderer, self.window = mapper, renderer, window
         self.inputs: dict[int, object] = {}
         self.current = None

@@ -20,6 +20,8 @@ import time
 
 import numpy as np
 
+from peer_worker import offscreen_window, volume_property
+
 # tspvol's Blinn-Phong (docs/design.md, Classification): VTK's ambient, diffuse, specular and
 # specular power mean the same with its head light.
 SHADING = {"ambient": 0.3, "diffuse": 0.7, "specular": 0.25, "power": 24.0}
@@ -30,9 +32,7 @@ class Vtk:
         from vtkmodules import vtkRenderingOpenGL2, vtkRenderingVolumeOpenGL2  # noqa: F401 (factories)
         from vtkmodules.util.numpy_support import numpy_to_vtk
         from vtkmodules.vtkCommonCore import vtkVersion
-        from vtkmodules.vtkCommonDataModel import vtkImageData, vtkPiecewiseFunction
-        from vtkmodules.vtkRenderingCore import (vtkColorTransferFunction, vtkRenderer, vtkRenderWindow, vtkVolume,
-                                                 vtkVolumeProperty)
+        from vtkmodules.vtkCommonDataModel import vtkImageData
         from vtkmodules.vtkRenderingVolume import vtkFixedPointVolumeRayCastMapper
 
         self.width, self.height = spec["width"], spec["height"]
@@ -41,28 +41,7 @@ class Vtk:
         mapper.SetSampleDistance(spec["step"])
         mapper.SetImageSampleDistance(1.0)  # one ray per pixel
         mapper.SetNumberOfThreads(int(spec["threads"]))
-        look = spec["look"]
-        lo, hi = look["range"]
-        table = np.asarray(look["table"], dtype=np.float64)
-        colour = vtkColorTransferFunction()
-        for i, rgb in enumerate(table):
-            colour.AddRGBPoint(lo + (hi - lo) * i / (len(table) - 1), *rgb)
-        opacity = vtkPiecewiseFunction()  # clamps beyond its end points, as tspvol does
-        for value, alpha in look["opacity"]:
-            opacity.AddPoint(value, alpha)
-        prop = vtkVolumeProperty()
-        prop.SetColor(colour)
-        prop.SetScalarOpacity(opacity)
-        prop.SetScalarOpacityUnitDistance(1.0)  # alpha per unit world length
-        prop.SetInterpolationTypeToLinear()
-        if spec["shading"]:
-            prop.ShadeOn()
-            prop.SetAmbient(SHADING["ambient"])
-            prop.SetDiffuse(SHADING["diffuse"])
-            prop.SetSpecular(SHADING["specular"])
-            prop.SetSpecularPower(SHADING["power"])
-        else:
-            prop.ShadeOff()
+        prop = volume_property(spec["look"], SHADING if spec["shading"] else None)
         nz, ny, nx = values.shape
         image = vtkImageData()
         image.SetDimensions(nx, ny, nz)  # x fastest, as the (nz, ny, nx) array
@@ -73,16 +52,7 @@ class Vtk:
         image.GetPointData().SetScalars(scalars)
         self._keep = (image, values)  # the array must outlive VTK's view of it
         mapper.SetInputData(image)
-        volume = vtkVolume()
-        volume.SetMapper(mapper)
-        volume.SetProperty(prop)
-        renderer = vtkRenderer()
-        renderer.AddVolume(volume)
-        renderer.SetBackground(0.0, 0.0, 0.0)
-        window = vtkRenderWindow()
-        window.SetOffScreenRendering(1)
-        window.AddRenderer(renderer)
-        window.SetSize(self.width, self.height)
+        renderer, window = offscreen_window(mapper, prop, self.width, self.height)
         self.mapper, self.renderer, self.window = mapper, renderer, window
         self.info = {"version": vtkVersion.GetVTKVersion(), "threads": int(mapper.GetNumberOfThreads())}
 

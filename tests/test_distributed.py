@@ -24,19 +24,9 @@ import pytest
 import tspvol
 from tspvol.errors import ClusterError, NonFiniteError
 
-distributed = pytest.importorskip("distributed")
+pytest.importorskip("distributed")
 
 from tspvol.distributed.render import ownership, runs  # noqa: E402
-
-
-@pytest.fixture(scope="module")
-def client():
-    cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                       dashboard_address=None, env={"RAYON_NUM_THREADS": "1"})
-    c = distributed.Client(cluster)
-    yield c
-    c.close()
-    cluster.close()
 
 
 def series(steps=6, nx=29, ny=14, nz=11, missing=True):

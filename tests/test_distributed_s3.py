@@ -23,7 +23,7 @@ import pytest
 import tspvol
 from tspvol.errors import NonFiniteError, ParameterError, StoreError, StoreNotFoundError
 
-distributed = pytest.importorskip("distributed")
+pytest.importorskip("distributed")
 s3fs = pytest.importorskip("s3fs")
 
 BUCKET = "tspvol-test"
@@ -64,16 +64,6 @@ def s3():
     finally:
         proc.terminate()
         proc.wait(timeout=30)
-
-
-@pytest.fixture(scope="module")
-def client():
-    cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                       dashboard_address=None, env={"RAYON_NUM_THREADS": "1"})
-    c = distributed.Client(cluster)
-    yield c
-    c.close()
-    cluster.close()
 
 
 def series(steps=5):

@@ -75,6 +75,27 @@ impl Moments {
     }
 }
 
+/// Chan's merge of one element of moments kept as columns (count, mean, M2), in place: `acc`
+/// becomes the moments of both sets (what the build does per voxel and per line over a span's
+/// two halves). An empty side leaves the other as it is.
+#[inline(always)]
+pub fn merge_in_place(acc: (&mut f64, &mut f64, &mut f64), (cb, mean_b, m2_b): (f64, f64, f64)) {
+    let (count, mean, m2) = acc;
+    let ca = *count;
+    let c = ca + cb;
+    if cb > 0.0 {
+        if ca > 0.0 {
+            let delta = mean_b - *mean;
+            *mean += delta * (cb / c);
+            *m2 += m2_b + delta * delta * (ca * cb / c);
+        } else {
+            *mean = mean_b;
+            *m2 = m2_b;
+        }
+    }
+    *count = c;
+}
+
 /// `numerator / denominator` with the metric's conventions: 0/0 = 0, x/0 = +inf for x > 0.
 #[inline]
 pub fn ratio(numerator: f64, denominator: f64) -> f64 {

@@ -317,7 +317,13 @@ impl QualityState {
     /// The kept items and what `meets` says of them (their error, when they meet the target),
     /// when they were planned for the same settings and target and every one can be drawn at
     /// step `t` (its span holds t).
-    pub fn kept(&self, key: u64, db: f64, t: usize, meets: impl FnOnce(&[Item]) -> Option<f64>) -> Option<(Vec<Item>, f64)> {
+    pub fn kept(
+        &self,
+        key: u64,
+        db: f64,
+        t: usize,
+        meets: impl FnOnce(&[Item]) -> Option<f64>,
+    ) -> Option<(Vec<Item>, f64)> {
         let held = self.kept.lock().unwrap_or_else(|e| e.into_inner());
         let kept = held.as_ref().filter(|k| k.key == key && k.db == db)?;
         if !kept.items.iter().all(|i| (i.a as usize) <= t && t <= i.b as usize) {
@@ -381,8 +387,8 @@ pub fn seen(
     }
     let l = g.voxel_length();
     let h = brick as f64 * l / 4.0; // world units a step of the coarse march
-    // A step of the march through leaf l keeps keep[l] of the light and adds gain[l] (its
-    // colour q over the step: q (1 - e^-kL) / k for density k and length L) to the ray.
+                                    // A step of the march through leaf l keeps keep[l] of the light and adds gain[l] (its
+                                    // colour q over the step: q (1 - e^-kL) / k for density k and length L) to the ray.
     let length = h / unit;
     let keep: Vec<f64> = density.iter().map(|&k| (-k * length).exp()).collect();
     let gain: Vec<[f64; 3]> = density
@@ -524,7 +530,8 @@ mod tests {
         let view = View::new(&camera, &tree.grid, 32, 32).unwrap();
         let per_unit = 0.5;
         let seen = seen(&tree, &camera, &view, &table, 0, per_unit, 1.0);
-        let leaf = |z0: usize| tree.octree.leaves.iter().position(|&id| tree.octree.nodes[id as usize].lo[2] == z0).unwrap();
+        let leaf =
+            |z0: usize| tree.octree.leaves.iter().position(|&id| tree.octree.nodes[id as usize].lo[2] == z0).unwrap();
         // The march's density: the optical depth of a sample over its length.
         let density = -(1.0 - (k as f64 * per_unit)).ln() / per_unit;
         (seen, leaf(16), leaf(0), density, (q * k) as f64)

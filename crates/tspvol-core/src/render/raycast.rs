@@ -482,7 +482,8 @@ pub struct ConstantRun {
 impl ConstantRun {
     pub fn new(sample: [f32; 4], termination: f32) -> ConstantRun {
         let a = sample[3] as f64;
-        let stop = if a > 0.0 && a < 1.0 { ((1.0 - termination as f64).ln() / (1.0 - a).ln()).ceil().max(1.0) } else { 1.0 };
+        let stop =
+            if a > 0.0 && a < 1.0 { ((1.0 - termination as f64).ln() / (1.0 - a).ln()).ceil().max(1.0) } else { 1.0 };
         ConstantRun { sample, a, stop }
     }
 

@@ -27,7 +27,7 @@ use super::{Metric, Octree, SpanStats, TimeTree, Tree};
 use crate::brick::{Brick, BrickSink, BrickSource, Layout, MemoryBricks, GHOST_HI, GHOST_LO};
 use crate::cancel::Cancel;
 use crate::error::{Error, Result};
-use crate::stats::Moments;
+use crate::stats::{merge_in_place, Moments};
 use crate::volume::series::scan_values;
 use crate::volume::{Grid, StepSource, StepView};
 
@@ -546,19 +546,11 @@ impl<'a> LeafPass<'a> {
         for i in 0..acc.mean.len() {
             // Chan's merge with each side's count of finite steps (the spans' lengths when no
             // voxel is missing, and then the same arithmetic as with the lengths).
-            let (ca, cb) = (acc.count[i], other.count[i]);
-            let c = ca + cb;
-            if cb > 0.0 {
-                if ca > 0.0 {
-                    let delta = other.mean[i] - acc.mean[i];
-                    acc.mean[i] += delta * (cb / c);
-                    acc.m2[i] += other.m2[i] + delta * delta * (ca * cb / c);
-                } else {
-                    acc.mean[i] = other.mean[i];
-                    acc.m2[i] = other.m2[i];
-                }
-            }
-            acc.count[i] = c;
+            merge_in_place(
+                (&mut acc.count[i], &mut acc.mean[i], &mut acc.m2[i]),
+                (other.count[i], other.mean[i], other.m2[i]),
+            );
+            let c = acc.count[i];
             if c == n {
                 let std = (acc.m2[i] / n).max(0.0).sqrt();
                 temporal_sum += self.metric.error(std, acc.mean[i], self.range);

@@ -34,7 +34,7 @@
 //!   and not where they vary across bricks.
 
 use super::TimeTree;
-use crate::stats::Moments;
+use crate::stats::{merge_in_place, Moments};
 
 /// The finest level of the value lattice: 2^LEVELS cells over the series' range.
 pub const LEVELS: u32 = 24;
@@ -455,20 +455,11 @@ impl LeafSummary {
             let (acc, other) = (&mut lines[a], &right_lines[a]);
             let (mut sum, mut count) = (0.0f64, 0.0f64);
             for i in 0..acc.mean.len() {
-                let (ca, cb) = (acc.count[i], other.count[i]);
-                let c = ca + cb;
-                if cb > 0.0 {
-                    if ca > 0.0 {
-                        let delta = other.mean[i] - acc.mean[i];
-                        acc.mean[i] += delta * (cb / c);
-                        acc.m2[i] += other.m2[i] + delta * delta * (ca * cb / c);
-                    } else {
-                        acc.mean[i] = other.mean[i];
-                        acc.m2[i] = other.m2[i];
-                    }
-                }
-                acc.count[i] = c;
-                if c == n {
+                merge_in_place(
+                    (&mut acc.count[i], &mut acc.mean[i], &mut acc.m2[i]),
+                    (other.count[i], other.mean[i], other.m2[i]),
+                );
+                if acc.count[i] == n {
                     sum += acc.m2[i] + n * (acc.mean[i] - acc.first[i]).powi(2);
                     count += 1.0;
                 }

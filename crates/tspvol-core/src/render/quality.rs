@@ -298,14 +298,8 @@ struct Kept {
 impl QualityState {
     /// The footprints under the settings of hash `key`, made by `make` when not held.
     pub fn footprints(&self, key: u64, make: impl FnOnce() -> Vec<Footprint>) -> Arc<Vec<Footprint>> {
-        let mut held = self.footprints.lock().unwrap_or_else(|e| e.into_inner());
-        match held.as_ref() {
-            Some((k, fp)) if *k == key => fp.clone(),
-            _ => {
-                let made = Arc::new(make());
-                *held = Some((key, made.clone()));
-                made
-            }
+        match held_or_made(&self.footprints, key, || Ok::<_, std::convert::Infallible>(make())) {
+            Ok(fp) => fp,
         }
     }
 
@@ -334,23 +328,33 @@ impl QualityState {
 
     /// The colour errors under the settings of hash `key`, made by `make` when not held.
     pub fn errors(&self, key: u64, make: impl FnOnce() -> Result<ColourErrors>) -> Result<Arc<ColourErrors>> {
-        let mut held = self.errors.lock().unwrap_or_else(|e| e.into_inner());
-        if let Some((k, e)) = held.as_ref() {
-            if *k == key {
-                return Ok(e.clone());
-            }
-        }
-        let made = Arc::new(make()?);
-        *held = Some((key, made.clone()));
-        Ok(made)
+        held_or_made(&self.errors, key, make)
     }
 }
 
+/// What `slot` holds for `key`, or what `make` makes for it (then held in place of the rest).
+fn held_or_made<T, E>(
+    slot: &Mutex<Option<(u64, Arc<T>)>>,
+    key: u64,
+    make: impl FnOnce() -> std::result::Result<T, E>,
+) -> std::result::Result<Arc<T>, E> {
+    let mut held = slot.lock().unwrap_or_else(|e| e.into_inner());
+    if let Some((k, value)) = held.as_ref() {
+        if *k == key {
+            return Ok(value.clone());
+        }
+    }
+    let made = Arc::new(make()?);
+    *held = Some((key, made.clone()));
+    Ok(made)
+}
+
 /// What the view adds to a step's colour errors (`Seen`): the squared components of the view
-/// direction in voxel space, and per leaf the square of the transmittance in front of it, from
-/// a coarse march of `RAYS` x `RAYS` rays through the leaves' mean opacities at step `t`
-/// (each ray records, for every leaf it enters, the transmittance of what it crossed before;
-/// a leaf no ray meets keeps 1). `table` gives opacity per unit length, `per_unit` is the
+/// direction in voxel space, and per leaf the square of the transmittance in front of it and
+/// the colour behind its front face, from a coarse march of `RAYS` x `RAYS` rays through the
+/// leaves' mean colours at step `t` (each ray records, for every leaf it enters, the
+/// transmittance of what it crossed before and what it gathers from there on; a leaf no ray
+/// meets keeps 1 and `ALPHA_WEIGHT`). `table` gives opacity per unit length, `per_unit` is the
 /// sample step over the transfer function's unit.
 pub fn seen(
     tree: &Tree,
@@ -369,42 +373,32 @@ pub fn seen(
     let cells: [usize; 3] = std::array::from_fn(|a| g.dims[a].div_ceil(brick));
     let mut lattice = vec![u32::MAX; cells[0] * cells[1] * cells[2]];
     let leaf_span = tree.time.leaf_of(t);
-    let mut density = vec![0.0f64; tree.octree.leaves.len()];
-    // Premultiplied colour per unit length of a sample of the leaf's mean.
-    let mut colour = vec![[0.0f64; 3]; tree.octree.leaves.len()];
+    let leaves = tree.octree.leaves.len();
+    // A step of the march (a quarter brick, `length` units) through leaf l keeps keep[l] of the
+    // light and adds gain[l] to the ray: the colour q per unit length of a sample of the leaf's
+    // mean over the step, q (1 - e^-kL) / k for its optical depth k per unit length.
+    let step = brick as f64 * g.voxel_length() / 4.0; // world units, the rays' parameter
+    let length = step / unit;
+    let (mut keep, mut gain) = (vec![1.0f64; leaves], vec![[0.0f64; 3]; leaves]);
     for (l, &id) in tree.octree.leaves.iter().enumerate() {
         let node = &tree.octree.nodes[id as usize];
         let c: [usize; 3] = std::array::from_fn(|a| node.lo[a] / brick);
         lattice[(c[2] * cells[1] + c[1]) * cells[0] + c[0]] = l as u32;
         let st = tree.stat(id as usize, leaf_span);
         if !st.is_empty() {
-            // Optical depth per unit length of a sample of the leaf's mean.
-            let a = (table.at(st.mean as f32)[3] as f64 * per_unit).clamp(0.0, 1.0 - 1e-9);
-            density[l] = -(1.0 - a).ln() / per_unit;
             let q = table.at(st.mean as f32);
-            colour[l] = [q[0] as f64, q[1] as f64, q[2] as f64];
+            let a = (q[3] as f64 * per_unit).clamp(0.0, 1.0 - 1e-9);
+            let k = -(1.0 - a).ln() / per_unit;
+            let through = if k * length > 1e-9 { -(-k * length).exp_m1() / k } else { length };
+            keep[l] = (-k * length).exp();
+            gain[l] = [0, 1, 2].map(|c| q[c] as f64 * through);
         }
     }
-    let l = g.voxel_length();
-    let h = brick as f64 * l / 4.0; // world units a step of the coarse march
-                                    // A step of the march through leaf l keeps keep[l] of the light and adds gain[l] (its
-                                    // colour q over the step: q (1 - e^-kL) / k for density k and length L) to the ray.
-    let length = h / unit;
-    let keep: Vec<f64> = density.iter().map(|&k| (-k * length).exp()).collect();
-    let gain: Vec<[f64; 3]> = density
-        .iter()
-        .zip(&colour)
-        .map(|(&k, q)| {
-            let through = if k * length > 1e-9 { -(-k * length).exp_m1() / k } else { length };
-            q.map(|v| v * through)
-        })
-        .collect();
     let inv_brick = 1.0 / brick as f64;
     // Per leaf: the sum over the rays that enter it of their squared transmittance there, the
     // count of those rays, and the sum of the colour behind its front face (what the rays
     // gather from entering it on, its own matter included, over their transmittance there: an
     // error in opacity at its front shows or hides all of that). Rows of rays in parallel.
-    let leaves = density.len();
     let hi: [f64; 3] = std::array::from_fn(|a| (g.dims[a] - 1) as f64);
     let row = |mut acc: SeenSums, j: usize| {
         // The visits of the ray being marched: (leaf, transmittance, colour gathered so far)
@@ -448,7 +442,7 @@ pub fn seen(
                     }
                     transmittance *= keep[lf];
                 }
-                s += h;
+                s += step;
             }
             for &(leaf, at, at_entry) in &entries {
                 if at > 1e-6 {

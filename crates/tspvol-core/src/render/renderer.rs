@@ -325,12 +325,23 @@ impl Renderer {
         let step = StepErrors::new(&errors, t, Some(&seen));
         let pixels = p.view.width * p.view.height;
         let order = p.view.order();
-        let kept = match quality {
-            Quality::Psnr(db) => self.quality.kept(p.key, db, t, |items| {
-                let error = plan::frame_error(&step, items, &fp);
-                (plan::psnr(error, pixels) >= db).then_some(error)
-            }),
-            _ => None,
+        // The cheapest frame predicted to meet a PSNR, or the best within a time; a plan made
+        // for a PSNR is kept for the next frames.
+        let planned = |quality: Quality| {
+            let measured = *self.quality.measured.lock().unwrap_or_else(|e| e.into_inner());
+            let threads = self.threads() as f64;
+            let target = match quality {
+                Quality::Psnr(db) => Target::Error(plan::error_budget(db, pixels)),
+                Quality::Ms(ms) => Target::Cost((ms - measured.overhead_ms).max(0.0) * threads),
+                Quality::Tolerances { .. } => unreachable!("tolerances are not planned"),
+            };
+            let cache = self.lock_cache();
+            let state = CacheState { renderer: self, cache: &cache };
+            let chosen = plan::plan(&step, order, &fp, &measured.costs, &state, target);
+            if let (Quality::Psnr(db), true) = (quality, chosen.met) {
+                self.quality.keep(p.key, db, &chosen.items);
+            }
+            (chosen.items, chosen.error, measured.overhead_ms + chosen.cost / threads)
         };
         let (items, error, planned_ms) = match quality {
             Quality::Tolerances { spatial, temporal, colour } => {
@@ -346,28 +357,14 @@ impl Renderer {
             // The last frame's items, while they can be drawn at t and are predicted to meet
             // the target there: their images are in the cache (the frame too when nothing else
             // changed), so no other choice is cheaper, and checking costs a fraction of planning.
-            Quality::Psnr(_) if kept.is_some() => {
-                let (items, error) = kept.expect("tested");
-                (items, error, f64::NAN)
-            }
-            Quality::Psnr(_) | Quality::Ms(_) => {
-                let measured = *self.quality.measured.lock().unwrap_or_else(|e| e.into_inner());
-                let threads = self.threads() as f64;
-                let target = match quality {
-                    Quality::Psnr(db) => Target::Error(plan::error_budget(db, pixels)),
-                    Quality::Ms(ms) => Target::Cost((ms - measured.overhead_ms).max(0.0) * threads),
-                    Quality::Tolerances { .. } => unreachable!("handled above"),
-                };
-                let cache = self.lock_cache();
-                let state = CacheState { renderer: self, cache: &cache };
-                let chosen = plan::plan(&step, order, &fp, &measured.costs, &state, target);
-                if let Quality::Psnr(db) = quality {
-                    if chosen.met {
-                        self.quality.keep(p.key, db, &chosen.items);
-                    }
-                }
-                (chosen.items, chosen.error, measured.overhead_ms + chosen.cost / threads)
-            }
+            Quality::Psnr(db) => match self.quality.kept(p.key, db, t, |items| {
+                let error = plan::frame_error(&step, items, &fp);
+                (plan::psnr(error, pixels) >= db).then_some(error)
+            }) {
+                Some((items, error)) => (items, error, f64::NAN),
+                None => planned(quality),
+            },
+            Quality::Ms(_) => planned(quality),
         };
         Ok(Chosen { items, predicted: plan::psnr(error, pixels), planned_ms, footprints: Some(fp) })
     }

@@ -430,6 +430,11 @@ impl LeafBins {
         }
     }
 
+    /// The values' mean colour per channel; None for no values.
+    pub fn mean_colour(&self) -> Option<[f64; 4]> {
+        (self.total > 0.0).then_some(self.mean)
+    }
+
     /// The mean colour and the variance a ray keeps (`squares_against` is the squared bias
     /// against q plus the variance), per channel; None for no values.
     pub fn moments(&self, lines: f64) -> Option<([f64; 4], [f64; 4])> {

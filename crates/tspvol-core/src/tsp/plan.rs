@@ -64,15 +64,10 @@ pub trait Cache: Sync {
 }
 
 /// The squared error an item with colour errors `e2` (per channel, squares) adds to the frame,
-/// summed over its pixels and the three colour channels.
-pub fn squared_error(e2: &Squares, fp: &Footprint) -> f64 {
-    squared_error_over(e2, fp.area, fp.depth, [ALPHA_WEIGHT; 3])
-}
-
-/// `squared_error` over `area` pixels whose rays see `depth` units of the item, with
-/// `behind` the colour that shows through it (what an error in its opacity shows of, per
-/// channel).
-fn squared_error_over(e2: &Squares, area: f64, depth: f64, behind: [f64; 3]) -> f64 {
+/// summed over its `area` pixels and the three colour channels, when its rays see `depth`
+/// units of it and `behind` is the colour that shows through it (what an error in its opacity
+/// shows more or less of, per channel).
+fn squared_error(e2: &Squares, area: f64, depth: f64, behind: [f64; 3]) -> f64 {
     let alpha = e2[3].sqrt();
     (0..3).map(|c| (depth * (e2[c].sqrt() + behind[c] * alpha)).min(1.0).powi(2)).sum::<f64>() * area
 }
@@ -98,7 +93,7 @@ pub fn visible_depth(depth: f64, density: f64) -> f64 {
 pub const MARGIN_DB: f64 = 2.0;
 
 /// The predicted PSNR in dB of a frame of `pixels` pixels whose squared error (summed over
-/// pixels and colour channels, as `squared_error` gives it) is `error`, `MARGIN_DB` below the
+/// pixels and colour channels, as `item_error` gives it) is `error`, `MARGIN_DB` below the
 /// model's estimate; +inf for no error.
 pub fn psnr(error: f64, pixels: usize) -> f64 {
     if error <= 0.0 {
@@ -129,7 +124,7 @@ pub struct Seen {
 /// A weighted sum of `LeafBins::squares_against` as a quadratic in the constant colour q,
 /// per channel: sum of w (m - q)^2 + w v = a q^2 - 2 b q + c.
 #[derive(Clone, Copy, Debug, Default)]
-pub struct Moments {
+struct Moments {
     a: [f64; 4],
     b: [f64; 4],
     c: [f64; 4],
@@ -151,12 +146,20 @@ impl Moments {
 
     /// The squares against the constant colour `q` (at least zero: the expanded quadratic
     /// may round below it where the bias vanishes).
-    pub fn squares_against(&self, q: super::colour::Rgba) -> Squares {
+    fn squares_against(&self, q: super::colour::Rgba) -> Squares {
         std::array::from_fn(|k| {
             let q = q[k] as f64;
             (self.a[k] * q * q - 2.0 * self.b[k] * q + self.c[k]).max(0.0)
         })
     }
+}
+
+/// What one pass over a node's leaves gives of it at a step (`StepErrors::node_seen`).
+#[derive(Clone, Copy, Debug, Default)]
+struct NodeSeen {
+    moments: Moments,
+    density: f64,
+    behind: [f64; 3],
 }
 
 /// The colour errors of one step: its path through the time tree and every leaf's value bins
@@ -226,39 +229,41 @@ impl<'a> StepErrors<'a> {
         self.errors.tree()
     }
 
-    /// Drawing `node` as the constant `value` where the exact image has step t's voxels: over
-    /// its leaves, and over the slabs by its high faces where its samples interpolate the
-    /// neighbours' voxels (`ColourErrors::slab_share`).
-    pub fn mean_squares(&self, node: usize, value: f64) -> Squares {
-        self.node_moments(node).squares_against(self.errors.table().at(value as f32))
-    }
-
-    /// What `mean_squares` of `node` needs of its leaves and their neighbours' slabs, for any
-    /// value: each is a quadratic in the constant colour (`LeafBins::squares_against`), so
-    /// their weighted sum is one, summed once per node and evaluated for every span's mean.
-    pub fn node_moments(&self, node: usize) -> Moments {
+    /// What the error of drawing `node` as a constant colour needs of its leaves at step t, in
+    /// one pass over them: the moments of its leaves and of the slabs by its high faces where
+    /// its samples interpolate the neighbours' voxels (`ColourErrors::slab_share`); its voxels'
+    /// mean opacity per unit length; and the mean colour behind its leaves.
+    fn node_seen(&self, node: usize) -> NodeSeen {
         let under = self.errors.leaves_under(node);
         let nodes = &self.tree().octree.nodes;
         let leaves = &self.tree().octree.leaves;
         let (lo, hi) = (nodes[node].lo, nodes[node].hi);
         let total: f64 = under.iter().map(|&(_, w)| w).sum();
-        let mut acc = Moments::default();
+        let mut out = NodeSeen::default();
+        if !(total > 0.0) {
+            return out;
+        }
         for &(leaf, w) in under {
             let l = leaf as usize;
-            let weight = w / total * self.attenuation[l];
-            acc.add(weight, self.bins[l], self.lines[l]);
+            let share = w / total;
+            let weight = share * self.attenuation[l];
+            out.moments.add(weight, self.bins[l], self.lines[l]);
             for (a, &n) in self.errors.neighbours(l).iter().enumerate() {
                 let inside = |n: u32| {
                     let b = &nodes[leaves[n as usize] as usize];
                     (0..3).all(|i| b.lo[i] >= lo[i] && b.hi[i] <= hi[i])
                 };
                 if n != u32::MAX && !inside(n) {
-                    let share = self.errors.slab_share(l, a);
-                    acc.add(weight * share, self.bins[n as usize], self.lines[n as usize]);
+                    let slab = self.errors.slab_share(l, a);
+                    out.moments.add(weight * slab, self.bins[n as usize], self.lines[n as usize]);
                 }
             }
+            out.density += share * self.bins[l].mean_colour().map_or(0.0, |m| m[3]);
+            for c in 0..3 {
+                out.behind[c] += share * self.behind[l][c];
+            }
         }
-        acc
+        out
     }
 
     /// The deepest span of the path that starts at step `a`: the shortest over which an image
@@ -268,34 +273,10 @@ impl<'a> StepErrors<'a> {
         *self.path.iter().rev().find(|&&s| tree.time.span(s).a == a).expect("every item's span is on the path")
     }
 
-    /// The optical density per unit length (opacity per unit length, a lower bound of it) of
-    /// `node`'s voxels at step t: the mean over its leaves of their values' opacity.
-    pub fn node_density(&self, node: usize) -> f64 {
-        self.over_leaves(node, |l| self.bins[l].moments(0.0).map_or(0.0, |(mean, _)| mean[3]))
-    }
-
-    /// The colour behind `node`'s leaves, their mean.
-    pub fn node_behind(&self, node: usize) -> [f64; 3] {
-        std::array::from_fn(|c| self.over_leaves(node, |l| self.behind[l][c]))
-    }
-
-    /// The mean of `f` over `node`'s leaves, weighted by their share of its voxels.
-    fn over_leaves(&self, node: usize, f: impl Fn(usize) -> f64) -> f64 {
-        let (mut sum, mut total) = (0.0, 0.0);
-        for &(leaf, w) in self.errors.leaves_under(node) {
-            total += w;
-            sum += w * f(leaf as usize);
-        }
-        if total > 0.0 {
-            sum / total
-        } else {
-            0.0
-        }
-    }
-
-    /// The squared error `item` adds to the frame drawn at step t over its footprint `fp`
-    /// (`squared_error` of `item_squares`): a MEAN item's error shows through the lesser of the
-    /// density of the exact voxels and of its own colour (`visible_depth`).
+    /// The squared error `item` adds to the frame drawn at step t over its footprint `fp`: a
+    /// MEAN item's against step t's voxels, showing through the lesser of the density of the
+    /// exact voxels and of its own colour (`visible_depth`); a reused DATA image's from its
+    /// temporal error (`reuse_squares`); none for DATA of step t.
     pub fn item_error(&self, item: &Item, fp: &Footprint) -> f64 {
         match item.kind {
             Kind::Mean => {
@@ -303,58 +284,41 @@ impl<'a> StepErrors<'a> {
                 if st.is_empty() {
                     return 0.0;
                 }
-                let node = item.node as usize;
-                let seen = (self.node_density(node), self.node_behind(node));
-                self.mean_error(&self.node_moments(node), seen, st.mean, fp)
+                self.mean_error(&self.node_seen(item.node as usize), st.mean, fp)
             }
+            Kind::Data if item.a as usize == self.t => 0.0,
             // A reused image's opacity errors are where matter moved (a front passing), whose
             // surroundings the coarse march of step t's leaf means does not resolve: at least
             // the default weight.
             Kind::Data => {
                 let leaf = self.tree().octree.nodes[item.node as usize].leaf as usize;
                 let behind = self.behind[leaf].map(|b| b.max(ALPHA_WEIGHT));
-                squared_error_over(&self.item_squares(item), fp.area, fp.depth, behind)
+                squared_error(&self.reuse_squares(item), fp.area, fp.depth, behind)
             }
         }
     }
 
-    /// `item_error` of a MEAN item of value `value`, from its node's moments, density and the
-    /// colour behind it.
-    fn mean_error(&self, moments: &Moments, (density, behind): (f64, [f64; 3]), value: f64, fp: &Footprint) -> f64 {
+    /// `item_error` of a MEAN item of value `value` of a node seen as `seen`.
+    fn mean_error(&self, seen: &NodeSeen, value: f64, fp: &Footprint) -> f64 {
         let q = self.errors.table().at(value as f32);
-        let depth = visible_depth(fp.depth, density.min(q[3] as f64));
-        squared_error_over(&moments.squares_against(q), fp.area, depth, behind)
+        let depth = visible_depth(fp.depth, seen.density.min(q[3] as f64));
+        squared_error(&seen.moments.squares_against(q), fp.area, depth, seen.behind)
     }
 
-    /// The colour errors of `item` drawn at step t: MEAN against step t's voxels, DATA of an
-    /// earlier step reused (none for DATA of step t).
-    pub fn item_squares(&self, item: &Item) -> Squares {
+    /// The colour errors of reusing at step t the image of an earlier step of DATA `item`.
+    fn reuse_squares(&self, item: &Item) -> Squares {
         let tree = self.tree();
-        let node = item.node as usize;
-        match item.kind {
-            Kind::Mean => {
-                let st = tree.stat(node, item.span as usize);
-                if st.is_empty() {
-                    [0.0; 4]
-                } else {
-                    self.mean_squares(node, st.mean)
-                }
-            }
-            Kind::Data if item.a as usize == self.t => [0.0; 4],
-            Kind::Data => {
-                let leaf = tree.octree.nodes[node].leaf as usize;
-                let span = self.reuse_span(item.a);
-                let summary = tree.summary.as_ref().expect("colour errors have summaries");
-                let change = summary.change_lines(leaf, span, tree.time.len());
-                let kept: f64 = (0..3).map(|a| self.axes[a] * change[a]).sum();
-                // A change that grows over the span shows most at its end: the difference at t over
-                // the span's RMS difference for a steady drift, at least 1.
-                let n = tree.time.span(span).steps() as f64;
-                let offset = ((n - 1.0) * (2.0 * n - 1.0) / 6.0).sqrt();
-                let late = if offset > 0.0 { ((self.t as f64 - item.a as f64) / offset).max(1.0) } else { 1.0 };
-                self.errors.leaf_reuse(leaf, span).map(|e| e * self.attenuation[leaf] * kept * late * late)
-            }
-        }
+        let leaf = tree.octree.nodes[item.node as usize].leaf as usize;
+        let span = self.reuse_span(item.a);
+        let summary = tree.summary.as_ref().expect("colour errors have summaries");
+        let change = summary.change_lines(leaf, span, tree.time.len());
+        let kept: f64 = (0..3).map(|a| self.axes[a] * change[a]).sum();
+        // A change that grows over the span shows most at its end: the difference at t over
+        // the span's RMS difference for a steady drift, at least 1.
+        let n = tree.time.span(span).steps() as f64;
+        let offset = ((n - 1.0) * (2.0 * n - 1.0) / 6.0).sqrt();
+        let late = if offset > 0.0 { ((self.t as f64 - item.a as f64) / offset).max(1.0) } else { 1.0 };
+        self.errors.leaf_reuse(leaf, span).map(|e| e * self.attenuation[leaf] * kept * late * late)
     }
 }
 
@@ -384,7 +348,7 @@ fn node_choices(
     let t = step.t as f64;
     let share = |b: u32| if amortize { 1.0 / (b as f64 - t + 1.0) } else { 1.0 };
     let mut all: Vec<(Choice, Item)> = Vec::new();
-    let (moments, seen) = (step.node_moments(node), (step.node_density(node), step.node_behind(node)));
+    let seen = step.node_seen(node);
     for &s in &step.path {
         let item = tree.item(node, s, Kind::Mean);
         let st = tree.stat(node, s);
@@ -392,7 +356,7 @@ fn node_choices(
             all.push((Choice { error: 0.0, cost: 0.0 }, item));
             break;
         }
-        let error = step.mean_error(&moments, seen, st.mean, fp);
+        let error = step.mean_error(&seen, st.mean, fp);
         let cost = if cache.skipped(&item) {
             0.0
         } else if cache.has_image(&item) {

@@ -4,6 +4,9 @@
 
 mod errors;
 
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 use std::sync::mpsc::{self, RecvTimeoutError};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
@@ -30,20 +33,26 @@ use errors::to_py;
 /// How often a thread waiting on long work looks for a signal (Ctrl-C).
 const SIGNAL_POLL: Duration = Duration::from_millis(50);
 
-/// Runs `work` (which reads `cancel`) on a thread of its own while this thread, without the
-/// GIL, waits for it and every `SIGNAL_POLL` takes the GIL to run Python's signal handlers. When
-/// a handler raises (Ctrl-C: KeyboardInterrupt), `cancel` is set, the work is waited for (it
+/// Runs `work` (which reads `cancel`) without the GIL. On Python's main thread, the only one
+/// that runs signal handlers, the work goes to a thread of rayon's global pool while this
+/// thread waits for it and every `SIGNAL_POLL` takes the GIL to run the handlers. When a
+/// handler raises (Ctrl-C: KeyboardInterrupt), `cancel` is set, the work is waited for (it
 /// stops within one unit: see `tspvol_core::cancel`) and the handler's exception is returned.
-/// Without it, a signal would wait until the work returned by itself.
+/// Without it, a signal would wait until the work returned by itself. On any other thread
+/// (a viewer's workers, Dask's) no handler can run, and the work runs on the caller's thread.
+/// (A thread spawned per call cost 30 us, a fifth of a frame that the cache holds.)
 fn interruptible<T: Send>(
     py: Python<'_>,
     cancel: &Cancel,
     work: impl FnOnce() -> tspvol_core::Result<T> + Send,
 ) -> PyResult<T> {
+    if !on_main_thread(py)? {
+        return py.detach(work).map_err(to_py);
+    }
     let outcome = py.detach(|| {
-        std::thread::scope(|scope| {
+        rayon::in_place_scope(|scope| {
             let (done, finished) = mpsc::channel();
-            let worker = scope.spawn(move || {
+            scope.spawn(move |_| {
                 let _ = done.send(work());
             });
             loop {
@@ -58,15 +67,21 @@ fn interruptible<T: Send>(
                             return Err(signal);
                         }
                     }
-                    Err(RecvTimeoutError::Disconnected) => match worker.join() {
-                        Err(panic) => std::panic::resume_unwind(panic),
-                        Ok(()) => unreachable!("the worker sends its result before it returns"),
-                    },
+                    // The work panicked: the scope raises its panic on return.
+                    Err(RecvTimeoutError::Disconnected) => return Ok(Err(tspvol_core::Error::Interrupted)),
                 }
             }
         })
     })?;
     outcome.map_err(to_py)
+}
+
+/// Whether this is Python's main thread (asked each time: a fork from another thread makes
+/// that thread the child's main thread).
+fn on_main_thread(py: Python<'_>) -> PyResult<bool> {
+    let threading = py.import("threading")?;
+    let main = threading.call_method0("main_thread")?.getattr("ident")?;
+    threading.call_method0("get_ident")?.eq(main)
 }
 
 /// A built tree and the source of its voxels.

@@ -285,6 +285,8 @@ pub struct QualityState {
     errors: Mutex<Option<(u64, Arc<ColourErrors>)>>,
     footprints: Mutex<Option<(u64, Arc<Vec<Footprint>>)>>,
     kept: Mutex<Option<Kept>>,
+    /// What the view adds over the kept plan's shared span.
+    kept_seen: Mutex<Option<(u64, Arc<Seen>)>>,
     pub measured: Mutex<Measured>,
 }
 
@@ -310,20 +312,31 @@ impl QualityState {
 
     /// The kept items and what `meets` says of them (their error, when they meet the target),
     /// when they were planned for the same settings and target and every one can be drawn at
-    /// step `t` (its span holds t).
+    /// step `t` (its span holds t). `meets` is given the items and the span they share (the
+    /// shortest of theirs, all on t's path through the time tree; the root span for none).
     pub fn kept(
         &self,
         key: u64,
         db: f64,
         t: usize,
-        meets: impl FnOnce(&[Item]) -> Option<f64>,
+        meets: impl FnOnce(&[Item], usize) -> Option<f64>,
     ) -> Option<(Vec<Item>, f64)> {
         let held = self.kept.lock().unwrap_or_else(|e| e.into_inner());
         let kept = held.as_ref().filter(|k| k.key == key && k.db == db)?;
         if !kept.items.iter().all(|i| (i.a as usize) <= t && t <= i.b as usize) {
             return None;
         }
-        meets(&kept.items).map(|error| (kept.items.clone(), error))
+        let shared = kept.items.iter().min_by_key(|i| i.b - i.a).map_or(0, |i| i.span as usize);
+        meets(&kept.items, shared).map(|error| (kept.items.clone(), error))
+    }
+
+    /// What the view adds over span `span` under the settings of hash `key`, made by `make`
+    /// when not held.
+    pub fn kept_seen(&self, key: u64, span: usize, make: impl FnOnce() -> Seen) -> Arc<Seen> {
+        let key = key ^ (span as u64 + 1).wrapping_mul(0x9e37_79b9_7f4a_7c15);
+        match held_or_made(&self.kept_seen, key, || Ok::<_, std::convert::Infallible>(make())) {
+            Ok(seen) => seen,
+        }
     }
 
     /// The colour errors under the settings of hash `key`, made by `make` when not held.
@@ -349,19 +362,21 @@ fn held_or_made<T, E>(
     Ok(made)
 }
 
-/// What the view adds to a step's colour errors (`Seen`): the squared components of the view
-/// direction in voxel space, and per leaf the square of the transmittance in front of it and
-/// the colour behind its front face, from a coarse march of `RAYS` x `RAYS` rays through the
-/// leaves' mean colours at step `t` (each ray records, for every leaf it enters, the
-/// transmittance of what it crossed before and what it gathers from there on; a leaf no ray
-/// meets keeps 1 and `ALPHA_WEIGHT`). `table` gives opacity per unit length, `per_unit` is the
-/// sample step over the transfer function's unit.
+/// What the view adds to the colour errors of the steps of time span `span` (`Seen`): the
+/// squared components of the view direction in voxel space, and per leaf the square of the
+/// transmittance in front of it and the colour behind its front face, from a coarse march of
+/// `RAYS` x `RAYS` rays through the leaves' mean colours over the span (each ray records, for
+/// every leaf it enters, the transmittance of what it crossed before and what it gathers from
+/// there on; a leaf no ray meets keeps 1 and `ALPHA_WEIGHT`). A frame is planned with the
+/// span `[t, t]` of its step; a kept plan is checked with the span its items share. `table`
+/// gives opacity per unit length, `per_unit` is the sample step over the transfer function's
+/// unit.
 pub fn seen(
     tree: &Tree,
     camera: &Camera,
     view: &View,
     table: &ColourTable,
-    t: usize,
+    span: usize,
     per_unit: f64,
     unit: f64,
 ) -> Seen {
@@ -372,7 +387,6 @@ pub fn seen(
     let brick = tree.brick;
     let cells: [usize; 3] = std::array::from_fn(|a| g.dims[a].div_ceil(brick));
     let mut lattice = vec![u32::MAX; cells[0] * cells[1] * cells[2]];
-    let leaf_span = tree.time.leaf_of(t);
     let leaves = tree.octree.leaves.len();
     // A step of the march (a quarter brick, `length` units) through leaf l keeps keep[l] of the
     // light and adds gain[l] to the ray: the colour q per unit length of a sample of the leaf's
@@ -384,7 +398,7 @@ pub fn seen(
         let node = &tree.octree.nodes[id as usize];
         let c: [usize; 3] = std::array::from_fn(|a| node.lo[a] / brick);
         lattice[(c[2] * cells[1] + c[1]) * cells[0] + c[0]] = l as u32;
-        let st = tree.stat(id as usize, leaf_span);
+        let st = tree.stat(id as usize, span);
         if !st.is_empty() {
             let q = table.at(st.mean as f32);
             let a = (q[3] as f64 * per_unit).clamp(0.0, 1.0 - 1e-9);
@@ -523,7 +537,7 @@ mod tests {
         let camera = Camera::orbit(&tree.grid, 0.0, 0.0, 1.0, None).unwrap();
         let view = View::new(&camera, &tree.grid, 32, 32).unwrap();
         let per_unit = 0.5;
-        let seen = seen(&tree, &camera, &view, &table, 0, per_unit, 1.0);
+        let seen = seen(&tree, &camera, &view, &table, tree.time.leaf_of(0), per_unit, 1.0);
         let leaf =
             |z0: usize| tree.octree.leaves.iter().position(|&id| tree.octree.nodes[id as usize].lo[2] == z0).unwrap();
         // The march's density: the optical depth of a sample over its length.
@@ -568,7 +582,7 @@ mod tests {
         use crate::tsp::Kind;
         let item = |a: u32, b: u32| Item { node: 0, span: 0, a, b, kind: Kind::Mean };
         let state = QualityState::default();
-        let meets = |_: &[Item]| Some(1.5);
+        let meets = |_: &[Item], _: usize| Some(1.5);
         assert!(state.kept(7, 40.0, 3, meets).is_none(), "nothing kept yet");
         state.keep(7, 40.0, &[item(2, 5), item(0, 7)]);
         assert_eq!(state.kept(7, 40.0, 3, meets).map(|k| (k.0.len(), k.1)), Some((2, 1.5)));
@@ -577,7 +591,12 @@ mod tests {
         assert!(state.kept(7, 40.0, 1, meets).is_none(), "step 1 is before it");
         assert!(state.kept(8, 40.0, 3, meets).is_none(), "other settings");
         assert!(state.kept(7, 45.0, 3, meets).is_none(), "another target");
-        assert!(state.kept(7, 40.0, 3, |_| None).is_none(), "predicted to miss the target at t");
+        assert!(state.kept(7, 40.0, 3, |_, _| None).is_none(), "predicted to miss the target at t");
+        // The span the items share: the shorter one's.
+        let shared = |_: &[Item], span: usize| Some(span as f64);
+        let (a, b) = (Item { span: 4, ..item(2, 5) }, Item { span: 1, ..item(0, 7) });
+        state.keep(7, 40.0, &[b, a]);
+        assert_eq!(state.kept(7, 40.0, 3, shared).map(|k| k.1), Some(4.0));
     }
 
     #[test]

@@ -109,6 +109,36 @@ pub struct Renderer {
     skipping: bool,
     /// Colour errors under the current settings and the costs measured so far.
     quality: QualityState,
+    /// The selections of the last frames composited and not kept (`RecentFrames`).
+    recent: Mutex<RecentFrames>,
+}
+
+/// The selections (hashes of their image keys) of the last `RECENT_FRAMES` frames that were
+/// composited but not kept. A frame is kept in the cache the second time its selection is
+/// composited: keeping every frame copied 1.4 MB a frame at 300 x 300 (0.4 to 1 ms, most of it
+/// faulting in fresh pages), more than compositing costs, for frames that a step through time
+/// at a tolerance seldom sees again; a selection that repeats (a plan kept over steps, a loop
+/// of an animation, a viewer asking again) costs one composite more.
+#[derive(Default)]
+struct RecentFrames(std::collections::VecDeque<u64>);
+
+/// Selections `RecentFrames` remembers.
+const RECENT_FRAMES: usize = 64;
+
+impl RecentFrames {
+    /// Whether `selection` was composited before (then forgotten: its frame is about to be
+    /// kept); if not, it is remembered.
+    fn seen_again(&mut self, selection: u64) -> bool {
+        if let Some(i) = self.0.iter().position(|&s| s == selection) {
+            self.0.remove(i);
+            return true;
+        }
+        if self.0.len() == RECENT_FRAMES {
+            self.0.pop_front();
+        }
+        self.0.push_back(selection);
+        false
+    }
 }
 
 fn prepare(tree: &Tree, s: &RenderSettings) -> Result<Prepared> {
@@ -167,6 +197,7 @@ impl Renderer {
             prefetcher: None,
             skipping: true,
             quality: QualityState::default(),
+            recent: Mutex::default(),
         })
     }
 
@@ -318,12 +349,31 @@ impl Renderer {
         let l = tree.grid.voxel_length();
         let unit = s.transfer.unit.unwrap_or(l);
         let fp = self.quality.footprints(p.key, || footprints(tree, &s.camera, &p.view, unit, p.dt as f64));
+        let pixels = p.view.width * p.view.height;
+        let per_unit = p.dt as f64 / unit;
+        // The last frame's items for this PSNR, while they can be drawn at t and are predicted
+        // to meet the target there: their images are in the cache (the frame too when nothing
+        // else changed), so no other choice is cheaper. The check takes step t's leaf bins and
+        // what the view adds over the span the items share (one coarse march for the span),
+        // a fraction of planning.
+        if let Quality::Psnr(db) = quality {
+            let kept = self.quality.kept(p.key, db, t, |items, shared| {
+                let seen = self.quality.kept_seen(p.key, shared, || {
+                    seen(tree, &s.camera, &p.view, errors.table(), shared, per_unit, unit)
+                });
+                let error = plan::frame_error(&StepErrors::new(&errors, t, Some(&seen)), items, &fp);
+                (plan::psnr(error, pixels) >= db).then_some(error)
+            });
+            if let Some((items, error)) = kept {
+                let predicted = plan::psnr(error, pixels);
+                return Ok(Chosen { items, predicted, planned_ms: f64::NAN, footprints: Some(fp) });
+            }
+        }
         let (seen, ()) = rayon::join(
-            || seen(tree, &s.camera, &p.view, errors.table(), t, p.dt as f64 / unit, unit),
+            || seen(tree, &s.camera, &p.view, errors.table(), tree.time.leaf_of(t), per_unit, unit),
             || StepErrors::prepare(&errors, t),
         );
         let step = StepErrors::new(&errors, t, Some(&seen));
-        let pixels = p.view.width * p.view.height;
         let order = p.view.order();
         // The cheapest frame predicted to meet a PSNR, or the best within a time; a plan made
         // for a PSNR is kept for the next frames.
@@ -354,17 +404,7 @@ impl Renderer {
                 (items, error, f64::NAN)
             }
             Quality::Psnr(db) if db.is_infinite() => (tree.select(t, 0.0, 0.0, order)?, 0.0, f64::NAN),
-            // The last frame's items, while they can be drawn at t and are predicted to meet
-            // the target there: their images are in the cache (the frame too when nothing else
-            // changed), so no other choice is cheaper, and checking costs a fraction of planning.
-            Quality::Psnr(db) => match self.quality.kept(p.key, db, t, |items| {
-                let error = plan::frame_error(&step, items, &fp);
-                (plan::psnr(error, pixels) >= db).then_some(error)
-            }) {
-                Some((items, error)) => (items, error, f64::NAN),
-                None => planned(quality),
-            },
-            Quality::Ms(_) => planned(quality),
+            Quality::Psnr(_) | Quality::Ms(_) => planned(quality),
         };
         Ok(Chosen { items, predicted: plan::psnr(error, pixels), planned_ms, footprints: Some(fp) })
     }
@@ -421,13 +461,14 @@ impl Renderer {
 
         let render_start = Instant::now();
         let keys: Vec<CacheKey> = visible.iter().map(|item| self.image_key(item)).collect();
-        // Frames that can reuse images (a tolerance above zero) are kept: the whole selection
-        // unchanged is the frame made last time. (Composites of subtrees, kept under the keys
+        // Frames that can reuse images (a tolerance above zero) are kept when their selection
+        // repeats (`RecentFrames`): the whole selection unchanged is the frame made last time. (Composites of subtrees, kept under the keys
         // of their items so that a frame would cost what changed, did not pay: over the shock
         // at temporal tolerance 0.01 a step changes items all over the tree, so most subtrees
         // were composited again, and the extra passes cost more than they saved.)
         let reusing = quality.approximate();
-        let frame_key = CacheKey::Frame { settings: p.key, items: hash_keys(&keys) };
+        let selection = hash_keys(&keys);
+        let frame_key = CacheKey::Frame { settings: p.key, items: selection };
         if reusing {
             let kept = self.lock_cache().get(&frame_key);
             if let Some(frame) = kept {
@@ -455,7 +496,7 @@ impl Renderer {
             composite(&mut pixels, p.view.width, &partials);
             straight_alpha(pixels)
         };
-        if reusing {
+        if reusing && self.recent.lock().unwrap_or_else(|e| e.into_inner()).seen_again(selection) {
             self.lock_cache().insert(frame_key, Arc::new(Cached::Frame(image.clone())));
         }
         stats.cache_bytes = self.lock_cache().used() as u64;
@@ -1161,7 +1202,8 @@ mod tests {
     }
 
     /// A frame that may reuse images and whose selection has not changed is the one made
-    /// before, bit for bit, rendering nothing; the first is the frame of tolerance 0.
+    /// before, bit for bit, rendering nothing, and is kept from its second time on; the first
+    /// is the frame of tolerance 0.
     #[test]
     fn a_kept_frame_is_the_frame_made_before() {
         let (tree, series) = setup([20, 12, 10], 5);
@@ -1174,9 +1216,16 @@ mod tests {
                 let (flat, by_subtree) = (exact.render(t, 0.0, 0.0).unwrap(), kept.render(t, 0.0, 1e-30).unwrap());
                 assert_eq!(flat.stats.images_rendered, by_subtree.stats.images_rendered);
                 assert_eq!(flat.image, by_subtree.image, "step {t}, {mode:?}");
+                // The second time the selection is composited, its frame is kept (one entry
+                // more in the cache); the third time it is that frame.
+                let entries = kept.cache_usage().2;
                 let again = kept.render(t, 0.0, 1e-30).unwrap();
                 assert_eq!(again.image, by_subtree.image);
                 assert_eq!((again.stats.images_rendered, again.stats.samples), (0, 0));
+                assert_eq!(kept.cache_usage().2, entries + 1, "the frame kept");
+                let third = kept.render(t, 0.0, 1e-30).unwrap();
+                assert_eq!(third.image, by_subtree.image);
+                assert_eq!(kept.cache_usage().2, entries + 1);
             }
         }
     }

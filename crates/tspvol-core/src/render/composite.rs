@@ -35,23 +35,41 @@ impl PartialImage {
     }
 }
 
-/// Composites `images`, given front to back, into the premultiplied `target` (row-major,
-/// `width` pixels a row), in parallel over rows.
-pub fn composite(target: &mut [[f32; 4]], width: usize, images: &[&PartialImage]) {
-    composite_into(target, [0, 0], width, images);
-}
-
 /// Composites `images`, given front to back, into the premultiplied `target`, a region of
 /// the frame whose top-left pixel is `origin` (x, y), `width` pixels a row; every image must
-/// lie inside it. In parallel over rows.
+/// lie inside it. In parallel over bands of rows.
 pub fn composite_into(target: &mut [[f32; 4]], origin: [usize; 2], width: usize, images: &[&PartialImage]) {
-    target.par_chunks_mut(width).enumerate().for_each(|(y, row)| composite_row(row, origin, y, images));
+    target
+        .par_chunks_mut(width * BAND)
+        .enumerate()
+        .for_each(|(b, band)| composite_band(band, origin, width, b, images));
 }
 
-/// The serial twin of `composite`.
-pub fn composite_serial(target: &mut [[f32; 4]], width: usize, images: &[&PartialImage]) {
-    target.chunks_mut(width).enumerate().for_each(|(y, row)| composite_row(row, [0, 0], y, images));
+/// The frame of `width x height` pixels that `images`, given front to back, composite to, in
+/// straight alpha (`straight_alpha`'s), each band of rows converted while it is in cache.
+pub fn composite_frame(width: usize, height: usize, images: &[&PartialImage]) -> Vec<f32> {
+    let mut pixels = vec![[0.0f32; 4]; width * height];
+    pixels.par_chunks_mut(width * BAND).enumerate().for_each(|(b, band)| {
+        composite_band(band, [0, 0], width, b, images);
+        band.iter_mut().for_each(unpremultiply);
+    });
+    pixels.into_flattened()
 }
+
+/// Band `b` of a region at `origin`: its rows composited from the images that reach it (a row
+/// looks only at those: a frame of 300 rows and 512 small images asked every image of every row
+/// before).
+fn composite_band(band: &mut [[f32; 4]], origin: [usize; 2], width: usize, b: usize, images: &[&PartialImage]) {
+    let (y0, y1) = (origin[1] + b * BAND, origin[1] + b * BAND + band.len() / width);
+    let reaching: Vec<&PartialImage> =
+        images.iter().copied().filter(|im| im.height > 0 && im.y0 < y1 && im.y0 + im.height > y0).collect();
+    for (i, row) in band.chunks_mut(width).enumerate() {
+        composite_row(row, origin, b * BAND + i, &reaching);
+    }
+}
+
+/// Rows a task of `composite_into` and `composite_frame` composites.
+const BAND: usize = 8;
 
 /// Row `y` of a region at `origin` of the frame.
 fn composite_row(row: &mut [[f32; 4]], origin: [usize; 2], y: usize, images: &[&PartialImage]) {
@@ -140,11 +158,52 @@ pub fn mip_image(mut pixels: Vec<[f32; 4]>, classifier: &Classifier) -> Vec<f32>
 /// Premultiplied to straight alpha, flattened to `height * width * 4` floats: in place, in
 /// parallel over runs of pixels.
 pub fn straight_alpha(mut pixels: Vec<[f32; 4]>) -> Vec<f32> {
-    pixels.par_chunks_mut(4096).for_each(|run| {
-        for p in run {
-            let a = p[3].min(1.0);
-            *p = if a > 0.0 { [(p[0] / a).min(1.0), (p[1] / a).min(1.0), (p[2] / a).min(1.0), a] } else { [0.0; 4] };
-        }
-    });
+    pixels.par_chunks_mut(4096).for_each(|run| run.iter_mut().for_each(unpremultiply));
     pixels.into_flattened()
+}
+
+/// One premultiplied pixel in straight alpha (opacity at most 1; black where it is 0).
+#[inline]
+fn unpremultiply(p: &mut [f32; 4]) {
+    let a = p[3].min(1.0);
+    *p = if a > 0.0 { [(p[0] / a).min(1.0), (p[1] / a).min(1.0), (p[2] / a).min(1.0), a] } else { [0.0; 4] };
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Images of odd sizes and places (across bands, one empty, one at the last row) give the
+    /// frame of compositing every pixel front to back on its own, bit for bit.
+    #[test]
+    fn a_frame_in_bands_is_every_pixel_composited_on_its_own() {
+        let (w, h) = (37, 29);
+        let place = [(0, 0, 37, 29), (3, 5, 11, 9), (20, 7, 17, 1), (5, 0, 0, 4), (30, 28, 7, 1), (1, 13, 30, 15)];
+        let images: Vec<PartialImage> = place
+            .iter()
+            .enumerate()
+            .map(|(k, &(x0, y0, width, height))| {
+                let mut im = PartialImage::filled(x0, y0, width, height, [0.0; 4]);
+                for (i, p) in im.pixels.iter_mut().enumerate() {
+                    let a = ((i * 7 + k * 13) % 11) as f32 / 12.0;
+                    *p = [a * 0.3, a * 0.6, a * 0.9, a];
+                }
+                im
+            })
+            .collect();
+        let refs: Vec<&PartialImage> = images.iter().collect();
+        let frame = composite_frame(w, h, &refs);
+        for y in 0..h {
+            for x in 0..w {
+                let mut d = [0.0f32; 4];
+                for im in &images {
+                    if x >= im.x0 && x < im.x0 + im.width && y >= im.y0 && y < im.y0 + im.height {
+                        over(&mut d, &im.pixels[(y - im.y0) * im.width + x - im.x0]);
+                    }
+                }
+                unpremultiply(&mut d);
+                assert_eq!(&frame[(y * w + x) * 4..][..4], &d, "pixel ({x}, {y})");
+            }
+        }
+    }
 }

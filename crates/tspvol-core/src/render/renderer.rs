@@ -10,7 +10,7 @@ use rayon::prelude::*;
 
 use super::camera::{Camera, View};
 use super::composite::{
-    composite, composite_into, joint_footprint, maximum, maximum_into, mip_image, straight_alpha, PartialImage,
+    composite_frame, composite_into, joint_footprint, maximum, maximum_into, mip_image, straight_alpha, PartialImage,
     NO_SAMPLE,
 };
 use super::image_cache::{lock, read_brick, CacheKey, Cached, SharedCache};
@@ -492,9 +492,7 @@ impl Renderer {
             maximum(&mut pixels, p.view.width, &partials);
             mip_image(pixels, &p.classifier)
         } else {
-            let mut pixels = vec![[0.0f32; 4]; p.view.width * p.view.height];
-            composite(&mut pixels, p.view.width, &partials);
-            straight_alpha(pixels)
+            composite_frame(p.view.width, p.view.height, &partials)
         };
         if reusing && self.recent.lock().unwrap_or_else(|e| e.into_inner()).seen_again(selection) {
             self.lock_cache().insert(frame_key, Arc::new(Cached::Frame(image.clone())));
@@ -648,9 +646,7 @@ impl Renderer {
                 maximum(&mut pixels, w, &partials);
                 mip_image(pixels, &p.classifier)
             } else {
-                let mut pixels = vec![[0.0f32; 4]; w * h];
-                composite(&mut pixels, w, &partials);
-                straight_alpha(pixels)
+                composite_frame(w, h, &partials)
             }
         }))
     }

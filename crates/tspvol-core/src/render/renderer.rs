@@ -760,33 +760,22 @@ impl Renderer {
             return Ok(image);
         }
         match item.kind {
-            Kind::Mean if mip => {
-                // The constant is the largest value of every ray that samples the box.
-                let mean = tree.stat(item.node as usize, item.span as usize).mean as f32;
-                image.pixels.par_chunks_mut(width).enumerate().for_each(|(row, out)| {
-                    if cancel.is_set() {
-                        return;
-                    }
-                    for (col, px) in out.iter_mut().enumerate() {
-                        if bounds.samples(&p.view.ray(x0 + col, y0 + row), p.dt).is_some() {
-                            px[0] = mean;
-                        }
-                    }
-                });
-            }
             Kind::Mean => {
+                // In closed form from each ray's count of samples in the box (`ConstantRun`);
+                // in MIP mode the constant is the largest value of every ray that samples it.
                 let mean = tree.stat(item.node as usize, item.span as usize).mean as f32;
                 let run = ConstantRun::new(p.classifier.classify(mean).unwrap_or([0.0; 4]), p.termination);
-                image.pixels.par_chunks_mut(width).enumerate().for_each(|(row, out)| {
-                    if cancel.is_set() {
-                        return;
-                    }
-                    for (col, px) in out.iter_mut().enumerate() {
-                        let ray = p.view.ray(x0 + col, y0 + row);
-                        if let Some((k0, k1)) = bounds.samples(&ray, p.dt) {
-                            *px = run.of(k1 - k0 + 1);
+                tiles(&mut image.pixels, width, cancel, |q, y, out, rows| {
+                    let (k0, k1) = bounds.samples8(&p.view.rays8(x0 + q, y0 + y), p.dt);
+                    for l in (0..8).filter(|&l| q + l % 4 < width && l / 4 < rows && k0[l] <= k1[l]) {
+                        let px = &mut out[(l / 4) * width + q + l % 4];
+                        if mip {
+                            px[0] = mean;
+                        } else {
+                            *px = run.of(k1[l] - k0[l] + 1);
                         }
                     }
+                    Taken::default()
                 });
             }
             Kind::Data if mip => {

@@ -93,7 +93,11 @@ impl ColourTable {
 
     /// Per channel, the smallest and largest RGBA over values `[a, b]`.
     pub fn extremes(&self, a: f32, b: f32) -> (Rgba, Rgba) {
-        let (fa, fb) = (self.at(a), self.at(b));
+        self.extremes_between(a, self.at(a), b, self.at(b))
+    }
+
+    /// `extremes` given the colours `fa` and `fb` at the ends (bins side by side share theirs).
+    pub fn extremes_between(&self, a: f32, fa: Rgba, b: f32, fb: Rgba) -> (Rgba, Rgba) {
         let (mut lo, mut hi) = (lanes(fa, fb, f32::min), lanes(fa, fb, f32::max));
         if !(a < b) {
             return (lo, hi);
@@ -230,12 +234,20 @@ impl ColourErrors {
         let mut bins = Vec::new();
         if !st.is_empty() {
             let place = summary.place(leaf, span, spans);
+            // The colour at the last bin's upper end, the next one's lower end.
+            let mut last: Option<(f32, Rgba)> = None;
             for (k, &code) in counts[..summary.bins].iter().enumerate() {
                 if code == 0 {
                     continue;
                 }
                 let [a, b] = clamp_interval(place.interval(&summary.lattice, k), st.min, st.max);
-                let (lo, hi) = self.table.extremes(a, b);
+                let fa = match last {
+                    Some((v, f)) if v == a => f,
+                    _ => self.table.at(a),
+                };
+                let fb = self.table.at(b);
+                last = Some((b, fb));
+                let (lo, hi) = self.table.extremes_between(a, fa, b, fb);
                 bins.push((code as f64 / FULL as f64, lo, hi));
             }
         }

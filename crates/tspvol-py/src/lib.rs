@@ -46,34 +46,54 @@ fn interruptible<T: Send>(
     cancel: &Cancel,
     work: impl FnOnce() -> tspvol_core::Result<T> + Send,
 ) -> PyResult<T> {
+    interruptible_in(py, None, cancel, work)
+}
+
+/// `interruptible` whose work, on the main thread, goes to `pool` (a renderer's own: the work
+/// then runs in it without a second hand-over) or, for None, to rayon's global pool.
+fn interruptible_in<T: Send>(
+    py: Python<'_>,
+    pool: Option<&rayon::ThreadPool>,
+    cancel: &Cancel,
+    work: impl FnOnce() -> tspvol_core::Result<T> + Send,
+) -> PyResult<T> {
     if !on_main_thread(py)? {
         return py.detach(work).map_err(to_py);
     }
-    let outcome = py.detach(|| {
-        rayon::in_place_scope(|scope| {
-            let (done, finished) = mpsc::channel();
-            scope.spawn(move |_| {
-                let _ = done.send(work());
-            });
-            loop {
-                match finished.recv_timeout(SIGNAL_POLL) {
-                    Ok(result) => return Ok(result),
-                    Err(RecvTimeoutError::Timeout) => {
-                        if let Err(signal) = Python::attach(|py| py.check_signals()) {
-                            cancel.set();
-                            // The work's own result (an error, or what it finished before it
-                            // saw the token) gives way to the signal's exception.
-                            let _ = finished.recv();
-                            return Err(signal);
-                        }
-                    }
-                    // The work panicked: the scope raises its panic on return.
-                    Err(RecvTimeoutError::Disconnected) => return Ok(Err(tspvol_core::Error::Interrupted)),
-                }
-            }
-        })
+    let outcome = py.detach(|| match pool {
+        Some(pool) => pool.in_place_scope(|scope| hand_over(scope, cancel, work)),
+        None => rayon::in_place_scope(|scope| hand_over(scope, cancel, work)),
     })?;
     outcome.map_err(to_py)
+}
+
+/// Spawns `work` in `scope` and waits for it, running the signal handlers every `SIGNAL_POLL`
+/// (`interruptible`).
+fn hand_over<'s, T: Send + 's>(
+    scope: &rayon::Scope<'s>,
+    cancel: &Cancel,
+    work: impl FnOnce() -> tspvol_core::Result<T> + Send + 's,
+) -> PyResult<tspvol_core::Result<T>> {
+    let (done, finished) = mpsc::channel();
+    scope.spawn(move |_| {
+        let _ = done.send(work());
+    });
+    loop {
+        match finished.recv_timeout(SIGNAL_POLL) {
+            Ok(result) => return Ok(result),
+            Err(RecvTimeoutError::Timeout) => {
+                if let Err(signal) = Python::attach(|py| py.check_signals()) {
+                    cancel.set();
+                    // The work's own result (an error, or what it finished before it saw the
+                    // token) gives way to the signal's exception.
+                    let _ = finished.recv();
+                    return Err(signal);
+                }
+            }
+            // The work panicked: the scope raises its panic on return.
+            Err(RecvTimeoutError::Disconnected) => return Ok(Err(tspvol_core::Error::Interrupted)),
+        }
+    }
 }
 
 /// Whether this is Python's main thread (asked each time: a fork from another thread makes
@@ -1048,7 +1068,9 @@ impl CoreRenderer {
             (None, None) => Quality::Tolerances { spatial: spatial_tol, temporal: temporal_tol, colour },
         };
         let run = Running::new(&self.running);
-        let frame = interruptible(py, &run.cancel, || self.renderer.render_cancellable(t, quality, &run.cancel))?;
+        let frame = interruptible_in(py, self.renderer.pool(), &run.cancel, || {
+            self.renderer.render_cancellable(t, quality, &run.cancel)
+        })?;
         frame_to_py(py, frame)
     }
 
@@ -1096,8 +1118,9 @@ impl CoreRenderer {
             })
             .collect::<PyResult<Vec<_>>>()?;
         let run = Running::new(&self.running);
-        let (image, stats) =
-            interruptible(py, &run.cancel, || self.renderer.render_items_cancellable(&items, &run.cancel))?;
+        let (image, stats) = interruptible_in(py, self.renderer.pool(), &run.cancel, || {
+            self.renderer.render_items_cancellable(&items, &run.cancel)
+        })?;
         let (x0, y0, w, h) = (image.x0, image.y0, image.width, image.height);
         let pixels = image.pixels.into_flattened().into_pyarray(py).reshape([h, w, 4])?;
         Ok((x0, y0, pixels.into_any(), stats_to_py(py, &stats)?))
@@ -1133,7 +1156,9 @@ impl CoreRenderer {
 
     fn render_reference<'py>(&self, py: Python<'py>, t: i64) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyDict>)> {
         let run = Running::new(&self.running);
-        let frame = interruptible(py, &run.cancel, || self.renderer.render_reference_cancellable(t, &run.cancel))?;
+        let frame = interruptible_in(py, self.renderer.pool(), &run.cancel, || {
+            self.renderer.render_reference_cancellable(t, &run.cancel)
+        })?;
         frame_to_py(py, frame)
     }
 

@@ -205,6 +205,11 @@ impl Renderer {
         &self.tree
     }
 
+    /// The renderer's own thread pool (None: it renders in rayon's global pool).
+    pub fn pool(&self) -> Option<&rayon::ThreadPool> {
+        self.pool.as_ref()
+    }
+
     /// Threads a frame is rendered with.
     pub fn threads(&self) -> usize {
         self.pool.as_ref().map_or_else(rayon::current_num_threads, |p| p.current_num_threads())

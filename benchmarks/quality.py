@@ -49,6 +49,10 @@ QUICK_TOLERANCES = {"range": [0.01, 0.05, 0.2], "cov": [0.02, 0.1, 0.5], "colour
 FAMILIES = ("temporal", "both")
 #: A prediction is conservative when the measured PSNR is at least the predicted one less this.
 SLACK_DB = 1.0
+#: The fastest fixed tolerances of the first pass that meet a target, timed again in turns with it.
+CANDIDATES = 2
+#: Rounds of the timing in turns (per step the best).
+ROUNDS = 3
 
 
 def datasets(quick: bool) -> dict[str, np.ndarray]:
@@ -68,20 +72,39 @@ def psnr(frame, reference) -> float:
     return psnr_of_mse(mse(over_black(frame), reference))
 
 
+def _render(r, t: int, render: dict):
+    return r.render(t, render.get("ts", 0.0), render.get("tt", 0.0), error=render.get("error", "data"),
+                    target_psnr=render.get("target_psnr"))
+
+
 def animation(tree, references, **render) -> dict:
     """Every step in order from one fresh renderer: per frame its time, measured PSNR and
     predicted PSNR."""
     r = renderer(tree, IMAGE)
     frames = []
     for t, ref in enumerate(references):
-        f = r.render(t, render.get("ts", 0.0), render.get("tt", 0.0), error=render.get("error", "data"),
-                     target_psnr=render.get("target_psnr"))
+        f = _render(r, t, render)
         frames.append({"t": t, "ms": f.stats["ms"], "psnr": psnr(f, ref), "predicted": f.stats["predicted_psnr"],
                        "mean": f.stats["items_mean"], "data": f.stats["items_data"],
                        "reused": f.stats["images_reused"], "rendered": f.stats["images_rendered"]})
     return {"frames": frames, "ms_total": sum(f["ms"] for f in frames),
             "min_psnr": min(f["psnr"] for f in frames),
             "mean_psnr": psnr_of_mse(float(np.mean([10 ** (-f["psnr"] / 10) for f in frames])))}
+
+
+def in_turns(runs: dict[str, tuple], steps: int, rounds: int) -> dict[str, float]:
+    """The animations of ``runs`` (name: (tree, render keywords)) taking turns step by step, each
+    from a fresh renderer every round, the order rotating from step to step; per step the best
+    of ``rounds`` rounds; each animation's total (ms)."""
+    best = {name: [math.inf] * steps for name in runs}
+    names = list(runs)
+    for _ in range(rounds):
+        rs = {name: renderer(tree, IMAGE) for name, (tree, _) in runs.items()}
+        for t in range(steps):
+            k = t % len(names)
+            for name in names[k:] + names[:k]:
+                best[name][t] = min(best[name][t], _render(rs[name], t, runs[name][1]).stats["ms"])
+    return {name: sum(ms) for name, ms in best.items()}
 
 
 def bench_dataset(data: np.ndarray, quick: bool, log) -> dict:
@@ -120,10 +143,27 @@ def bench_dataset(data: np.ndarray, quick: bool, log) -> dict:
     out["targets"] = {}
     for target, run in targets.items():
         meets = [f["psnr"] >= target for f in run["frames"]]
-        best = max((f for f in fixed if f["min_psnr"] >= target), key=lambda f: f["speedup"], default=None)
+        # The target beside tolerance 0 and the fastest fixed tolerances of the first pass that
+        # meet it, timed again in turns: one noisy pass would favour the best of 42 animations.
+        candidates = sorted((f for f in fixed if f["min_psnr"] >= target), key=lambda f: -f["speedup"])[:CANDIDATES]
+        runs = {"exact": (tree, {}), "target": (tree, {"target_psnr": target})}
+        for i, f in enumerate(candidates):
+            runs[f"fixed {i}"] = (trees["cov"] if f["metric"] == "cov" else tree,
+                                  {"ts": f["tol"] if f["family"] == "both" else 0.0, "tt": f["tol"],
+                                   "error": "colour" if f["metric"] == "colour" else "data"})
+        totals = in_turns(runs, tree.steps, 1 if quick else ROUNDS)
+        run["speedup_first_pass"] = run["speedup"]
+        run["speedup"] = totals["exact"] / totals["target"]
+        best = None
+        for i, f in enumerate(candidates):
+            speedup = totals["exact"] / totals[f"fixed {i}"]
+            if best is None or speedup > best["speedup"]:
+                best = {**{k: f[k] for k in ("metric", "family", "tol", "min_psnr")}, "speedup": speedup,
+                        "speedup_first_pass": f["speedup"]}
+        its = "none" if best is None else f"{best['speedup']:.2f}x"
+        log(f"  target {target:g} dB in turns: {run['speedup']:.2f}x, best fixed {its}")
         out["targets"][str(target)] = {
-            **run, "share_at_target": float(np.mean(meets)),
-            "best_fixed": None if best is None else {k: best[k] for k in ("metric", "family", "tol", "speedup", "min_psnr")},
+            **run, "share_at_target": float(np.mean(meets)), "best_fixed": best,
             "best_fixed_by_metric": {
                 m: max(([f["speedup"] for f in fixed if f["metric"] == m and f["min_psnr"] >= target]), default=None)
                 for m in grid},
@@ -190,7 +230,8 @@ def plot(results: dict, directory: Path, prefix: str = "") -> dict[str, str]:
                 if rows:
                     ax.plot([min(r["min_psnr"], cap) for r in rows], [r["speedup"] for r in rows], style, marker=".",
                             label=f"{metric} ({family})")
-        tp = [(min(r["min_psnr"], cap), r["speedup"]) for r in d["targets"].values()]
+        # The first pass's speed-ups, as the curves'.
+        tp = [(min(r["min_psnr"], cap), r.get("speedup_first_pass", r["speedup"])) for r in d["targets"].values()]
         ax.plot(*zip(*tp), "k*", ms=9, label="targets 35/40/45 dB")
         ax.set_xlabel("worst frame's PSNR over the animation, dB")
         ax.set_ylabel("speed-up over tolerance 0")
@@ -219,9 +260,14 @@ def markdown(results: dict) -> str:
     lines = ["## Quality targets", "",
              f"Each animation (every step in order, one renderer, {results['image']} x {results['image']}) rendered "
              "for a PSNR target against the reference renderer, beside fixed tolerances of the data metrics "
-             "(range, cov) and of the colour error. Speed-ups are total animation time against tolerance 0 "
-             "in the same run. *best fixed* is the fastest single fixed tolerance (any metric, temporal only "
-             "or both tolerances equal) whose every frame meets the target.", ""]
+             "(range, cov) and of the colour error. Speed-ups are total animation time against tolerance 0. "
+             "*best fixed* is the fastest single fixed tolerance (any metric, temporal only or both "
+             "tolerances equal) whose every frame meets the target. A first pass renders every animation "
+             "once, one after another (the error-against-speed curves, the PSNR of every frame); then, for "
+             f"each target, tolerance 0, the target and the {CANDIDATES} fastest fixed tolerances of the "
+             "first pass that meet it take turns step by step, each from a fresh renderer, best of "
+             f"{ROUNDS} rounds per step: the speed-ups in the table come from that (the last column, the "
+             "best of each metric, from the first pass).", ""]
     share = results.get("conservative_share")
     lines += [f"Predictions are conservative (measured >= predicted - {results['slack_db']:g} dB) in "
               f"{_fmt(None if share is None else 100 * share)}% of all frames with a prediction.", ""]

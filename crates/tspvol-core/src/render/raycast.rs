@@ -447,7 +447,8 @@ impl March<'_> {
 }
 
 impl March<'_> {
-    /// Eight rays at once: the AVX2 march where the CPU has it, else `run4` on each half. The same pixels and sample counts as `run` either way.
+    /// Eight rays at once: the AVX2 march where the CPU has it, else `run4` on each half. The
+    /// same pixels and sample counts as `run` either way.
     #[inline]
     pub fn run8(&self, rays: &[Ray; 8], k0: [i32; 8], k1: [i32; 8], acc: &mut [[f32; 4]; 8]) -> Taken {
         #[cfg(target_arch = "x86_64")]

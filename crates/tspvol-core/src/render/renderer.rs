@@ -467,10 +467,11 @@ impl Renderer {
         let render_start = Instant::now();
         let keys: Vec<CacheKey> = visible.iter().map(|item| self.image_key(item)).collect();
         // Frames that can reuse images (a tolerance above zero) are kept when their selection
-        // repeats (`RecentFrames`): the whole selection unchanged is the frame made last time. (Composites of subtrees, kept under the keys
-        // of their items so that a frame would cost what changed, did not pay: over the shock
-        // at temporal tolerance 0.01 a step changes items all over the tree, so most subtrees
-        // were composited again, and the extra passes cost more than they saved.)
+        // repeats (`RecentFrames`): the whole selection unchanged is the frame made last time.
+        // (Composites of subtrees, kept under the keys of their items so that a frame would
+        // cost what changed, did not pay: over the shock at temporal tolerance 0.01 a step
+        // changes items all over the tree, so most subtrees were composited again, and the
+        // extra passes cost more than they saved.)
         let reusing = quality.approximate();
         let selection = hash_keys(&keys);
         let frame_key = CacheKey::Frame { settings: p.key, items: selection };

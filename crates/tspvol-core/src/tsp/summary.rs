@@ -27,11 +27,11 @@
 //!   step, over its finite voxels) over the variance of its values; then, for inner spans, the
 //!   same for their changes in time: the mean square over the span of each line's mean's
 //!   difference from its value at the first step (lines with a finite voxel at every step) over
-//!   the voxels' (voxels finite at every step). Each as `ceil(ratio * 255)` in a byte, the ratio clamped to [0, 1] and 1 where
-//!   nothing varies (the change ratios of a time leaf are 0). A ray through the brick along an
-//!   axis sees the line's mean, so the error of drawing the brick as one constant, or of reusing
-//!   one step's image at another, shrinks by these ratios where the data vary within the brick,
-//!   and not where they vary across bricks.
+//!   the voxels' (voxels finite at every step). Each as `ceil(ratio * 255)` in a byte, the
+//!   ratio clamped to [0, 1] and 1 where nothing varies (the change ratios of a time leaf are
+//!   0). A ray through the brick along an axis sees the line's mean, so the error of drawing
+//!   the brick as one constant, or of reusing one step's image at another, shrinks by these
+//!   ratios where the data vary within the brick, and not where they vary across bricks.
 
 use super::TimeTree;
 use crate::stats::{merge_in_place, Moments};

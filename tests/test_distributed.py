@@ -16,6 +16,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -83,6 +84,40 @@ def test_a_build_on_the_cluster_equals_the_local_build_chunk_for_chunk(client, t
         assert sum(k.startswith("bricks/c/") for k in a) == len(local.nodes()["node"][local.nodes()["leaf"]]) * 6
     for t in range(6):
         np.testing.assert_array_equal(reopened.read_step(t), data[t])
+
+
+class LateReader(StepReader):
+    """Step ``slow_at`` is read slowly and step ``fail_at`` fails once that read has begun, so
+    that a task is still writing when the build fails."""
+
+    def __init__(self, data, fail_at, slow_at, signal):
+        super().__init__(data, fail_at)
+        self.slow_at, self.signal = slow_at, str(signal)
+
+    def read_step(self, t):
+        if t == self.slow_at:
+            Path(self.signal).touch()
+            time.sleep(1.5)
+            Path(self.signal + ".done").touch()
+        elif t == self.fail_at:
+            deadline = time.monotonic() + 20
+            while not Path(self.signal).exists() and time.monotonic() < deadline:
+                time.sleep(0.01)
+        return super().read_step(t)
+
+
+def test_a_failed_build_waits_for_the_tasks_still_writing(client, tmp_path):
+    """The task writing step 4 runs on after step 3 failed: the build raises, and removes its
+    partial folder, only once that task has ended (a write racing the removal could leave the
+    folder behind), and nothing is left."""
+    store = tmp_path / "store"
+    store.mkdir()
+    reader = LateReader(series(steps=5), fail_at=3, slow_at=4, signal=tmp_path / "slow-read-begun")
+    with pytest.raises(OSError, match="step 3 cannot be read"):
+        tspvol.build(reader, store / "s.tsp", brick=8, client=client, progress=False)
+    assert (tmp_path / "slow-read-begun").exists(), "the slow read ran beside the failing one"
+    assert (tmp_path / "slow-read-begun.done").exists(), "the build did not wait for the task still running"
+    assert os.listdir(store) == []
 
 
 def test_a_failed_build_on_the_cluster_leaves_nothing(client, tmp_path):

@@ -20,6 +20,9 @@ group's ``zarr.json`` last; a failed or interrupted build removes what it wrote.
 from __future__ import annotations
 
 import json
+import threading
+import time
+from contextlib import contextmanager
 from typing import Any
 
 import numpy as np
@@ -77,6 +80,7 @@ def build(
     series = (tuple(int(n) for n in shape), int(brick), metric, tuple(spacing), tuple(origin))
     parts = _core.CorePartsBuild(target, *series)
     futures: list = []
+    partial = None
     try:
         partial = parts.partial()
         count = len(workers(client))
@@ -103,7 +107,7 @@ def build(
         attributes["built_by_workers"] = count
         core, meta = parts.finish(ranges, hashes.ravel(), per_leaf, json.dumps(attributes))
     except BaseException:
-        _cancel(client, futures)
+        _cancel(client, futures, partial)
         parts.abort()
         raise
     return _tree.Tree(core, path=_tree._shown(target), metadata=json.loads(meta), location=target)
@@ -124,18 +128,52 @@ def _gather(client, futures, update, total: int, size) -> list:
     return results
 
 
-def _cancel(client, futures) -> None:
-    """Cancels the tasks and waits a moment for the running ones, so that none writes after
-    the build's place is removed."""
+def _cancel(client, futures, partial) -> None:
+    """Cancels the tasks and waits (up to ``CANCEL_WAIT_S``) until no worker runs one that
+    writes at ``partial``: a cancelled task that has started runs to its end, and one writing
+    after the build's place is removed would make it again."""
     if not futures:
         return
     try:
-        from distributed import wait
-
         client.cancel(futures)
-        wait(futures, timeout=10)
+        deadline = time.monotonic() + CANCEL_WAIT_S
+        while time.monotonic() < deadline and any(client.run(_writing_at, _key(partial)).values()):
+            time.sleep(0.02)
     except Exception:  # noqa: BLE001 - best effort while failing already
         pass
+
+
+#: How long a failed build waits for its running tasks before it removes what they wrote.
+CANCEL_WAIT_S = 30.0
+
+#: Per place a build writes (``_key``), the tasks of this process writing there.
+_WRITING: dict[str, int] = {}
+_WRITING_LOCK = threading.Lock()
+
+
+def _key(partial) -> str:
+    return repr(partial)
+
+
+@contextmanager
+def _writes_at(partial):
+    """Counts a task of this process as writing at ``partial`` while it runs."""
+    key = _key(partial)
+    with _WRITING_LOCK:
+        _WRITING[key] = _WRITING.get(key, 0) + 1
+    try:
+        yield
+    finally:
+        with _WRITING_LOCK:
+            _WRITING[key] -= 1
+            if _WRITING[key] == 0:
+                del _WRITING[key]
+
+
+def _writing_at(key: str) -> int:
+    """On a worker (``client.run``): the tasks of its process writing at ``key``."""
+    with _WRITING_LOCK:
+        return _WRITING.get(key, 0)
 
 
 class _Steps:
@@ -169,16 +207,18 @@ def _write_steps(partial, series, steps, start: int, stop: int):
     """On a worker: writes the chunks of steps ``start..stop``; returns (start, the content
     hashes of each step's bricks, the steps' value range)."""
     source = steps if isinstance(steps, _Steps) else _Steps(block=steps)
-    writer = _core.CoreStepWriter(partial, *series)
-    hashes = []
-    for t in range(start, stop):
-        values = _tree._float32(source.read(t, start))
-        if not values.flags.aligned:  # a buffer as it came off the network
-            values = values.copy()
-        if values.shape != tuple(series[0][1:]):
-            raise ShapeError(f"step {t} has shape {values.shape}, the series has (nz, ny, nx) = {tuple(series[0][1:])}")
-        hashes.append(writer.write_step(t, values))
-    return start, hashes, writer.value_range
+    with _writes_at(partial):
+        writer = _core.CoreStepWriter(partial, *series)
+        hashes = []
+        for t in range(start, stop):
+            values = _tree._float32(source.read(t, start))
+            if not values.flags.aligned:  # a buffer as it came off the network
+                values = values.copy()
+            if values.shape != tuple(series[0][1:]):
+                raise ShapeError(f"step {t} has shape {values.shape}, the series has (nz, ny, nx) = "
+                                 f"{tuple(series[0][1:])}")
+            hashes.append(writer.write_step(t, values))
+        return start, hashes, writer.value_range
 
 
 def _leaf_statistics(partial, series, leaves: list[int], hashes: np.ndarray, value_range):

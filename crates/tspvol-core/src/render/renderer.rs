@@ -773,7 +773,7 @@ impl Renderer {
                 let run = ConstantRun::new(p.classifier.classify(mean).unwrap_or([0.0; 4]), p.termination);
                 tiles(&mut image.pixels, width, cancel, |q, y, out, rows| {
                     let (k0, k1) = bounds.samples8(&p.view.rays8(x0 + q, y0 + y), p.dt);
-                    for l in (0..8).filter(|&l| q + l % 4 < width && l / 4 < rows && k0[l] <= k1[l]) {
+                    for l in (0..8).filter(|&l| in_tile(l, q, width, rows) && k0[l] <= k1[l]) {
                         let px = &mut out[(l / 4) * width + q + l % 4];
                         if mip {
                             px[0] = mean;
@@ -790,7 +790,7 @@ impl Renderer {
                 // Samples whose macrocell cannot raise the maximum so far are passed over.
                 let march = March { ceilings: self.skipping.then_some(&entry.cells), ..self.march(&entry.brick, None) };
                 let taken: Taken = tiles(&mut image.pixels, width, cancel, |q, y, out, rows| {
-                    let inside = |l: usize| q + l % 4 < width && l / 4 < rows;
+                    let inside = |l: usize| in_tile(l, q, width, rows);
                     let rays = p.view.rays8(x0 + q, y0 + y);
                     let (mut k0, mut k1) = bounds.samples8(&rays, p.dt);
                     let mut max = [NO_SAMPLE; 8];
@@ -818,7 +818,7 @@ impl Renderer {
                     (self.skipping && distances.iter().any(|&d| d > 0)).then(|| Skip::new(&entry.cells, &distances));
                 let march = self.march(&entry.brick, skip);
                 let taken: Taken = tiles(&mut image.pixels, width, cancel, |q, y, out, rows| {
-                    let inside = |l: usize| q + l % 4 < width && l / 4 < rows;
+                    let inside = |l: usize| in_tile(l, q, width, rows);
                     let rays = p.view.rays8(x0 + q, y0 + y);
                     let (mut k0, mut k1) = bounds.samples8(&rays, p.dt);
                     let mut acc = [[0.0f32; 4]; 8];
@@ -841,6 +841,13 @@ impl Renderer {
         cancel.check()?;
         Ok(image)
     }
+}
+
+/// Whether lane `l` of the tile at column `q` (`tiles`) is a pixel of an image `width` wide
+/// whose row pair has `rows` rows.
+#[inline]
+fn in_tile(l: usize, q: usize, width: usize, rows: usize) -> bool {
+    q + l % 4 < width && l / 4 < rows
 }
 
 /// An item's rays go eight at a time in tiles of 4 x 2 pixels: neighbours in both directions

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from render_helpers import tspvol  # noqa: I001
+from oracle import oracle_stats
 from render_helpers import assert_not_blank, build, max_diff, opacity_ramp, smooth_series
 
 TOL = 1e-5
@@ -239,6 +240,27 @@ def test_missing_voxels_render_like_the_reference(field, mode, shading):
     # With tolerances on, frames stay finite and mixed nodes are never drawn as their mean.
     for t in range(tree.steps):
         assert np.isfinite(r.render(t, 0.05, 0.1).image).all()
+
+
+def test_a_brick_missing_at_one_step_is_not_reused_across_it():
+    """A whole brick missing at one step (a region the model did not write then): no voxel of
+    it is present at every step of a span over that step, and its temporal error is +inf all
+    the same, as numpy's recomputation says; so the smallest temporal tolerance draws it anew
+    at every step and every frame equals the exact one."""
+    rng = np.random.default_rng(0)
+    data = rng.random((3, 8, 16, 16)).astype(np.float32)
+    data[1, :, :8, :8] = np.nan  # brick (x < 8, y < 8) missing at step 1 only
+    tree = build(data, brick=8, spacing=(2.0, 0.5, 1.5))
+    nodes, stats = tree.nodes(), tree.stats()
+    want = oracle_stats(data, nodes, (stats["node"], stats["a"], stats["b"]), tree.metric)
+    assert np.isclose(stats["temporal_error"], want["temporal_error"], rtol=1e-7, atol=1e-12).all()
+    spans_over_the_gap = (stats["a"] <= 1) & (stats["b"] >= 1) & (stats["a"] < stats["b"])
+    leaf = np.flatnonzero(nodes["leaf"] & (nodes["x1"] <= 8) & (nodes["y1"] <= 8))
+    assert (stats["temporal_error"][spans_over_the_gap & np.isin(stats["node"], leaf)] == np.inf).all()
+    tf = tspvol.TransferFunction("viridis", opacity_ramp(0.0, 1.0, 0.0, 0.3))
+    r = tspvol.Renderer(tree, 40, 40, camera=tspvol.Camera.orbit(tree, 30, 20), transfer_function=tf)
+    for t in range(tree.steps):
+        assert max_diff(r.render(t, 0.0, 1e-9), r.render_reference(t)) <= TOL
 
 
 def test_a_sample_reading_a_missing_voxel_is_transparent():

@@ -358,7 +358,15 @@ pub fn merge_statistics(
                 } else {
                     options.metric.error(m.std(), m.mean, range)
                 },
-                temporal_error: if temporal_voxels[i] == 0.0 { 0.0 } else { temporal_sum[i] / temporal_voxels[i] },
+                // +inf when a voxel is missing at some steps only, even when no voxel is
+                // present at every step (a brick missing at one step of the span).
+                temporal_error: if temporal_sum[i] == f64::INFINITY {
+                    f64::INFINITY
+                } else if temporal_voxels[i] == 0.0 {
+                    0.0
+                } else {
+                    temporal_sum[i] / temporal_voxels[i]
+                },
                 min: m.min,
                 max: m.max,
             }
@@ -756,7 +764,8 @@ mod tests {
     #[test]
     fn missing_voxels_follow_the_rules_in_every_node_and_span() {
         // A land mask over whole bricks (x < 8, y < 8), part of a brick (z == 9), and a region
-        // that is missing at some steps only (x >= 16 and t odd, in one corner).
+        // that is missing at some steps only (x >= 16 and t odd, in one corner: whole bricks,
+        // so that no voxel of theirs is present at every step of a span).
         let s = series([19, 11, 10], 5, |t, x, y, z| {
             let missing = (x < 8 && y < 8) || (z == 9 && x > 10) || (x >= 16 && y >= 8 && t % 2 == 1);
             if missing {
@@ -775,7 +784,9 @@ mod tests {
                 let want = brute_missing(&s, node.lo, node.hi, span.a as usize, span.b as usize, range);
                 empty += got.is_empty() as usize;
                 mixed += (got.spatial_error == f64::INFINITY) as usize;
-                let same = |g: f64, w: f64| (g.is_nan() && w.is_nan()) || g == w || (g - w).abs() <= 1e-12 * w.abs();
+                let same = |g: f64, w: f64| {
+                    (g.is_nan() && w.is_nan()) || g == w || (w.is_finite() && (g - w).abs() <= 1e-12 * w.abs())
+                };
                 for (g, w, what) in [
                     (got.mean, want.mean, "mean"),
                     (got.spatial_error, want.spatial_error, "spatial"),

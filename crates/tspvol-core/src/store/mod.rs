@@ -731,7 +731,11 @@ pub fn open_at(path: &Location) -> Result<(Tree, StoreSource, Value)> {
         .map_err(metadata_err)?;
     let brick = count(field(&meta, path, "brick")?, 1 << 16).unwrap_or(0);
     let metric = Metric::parse(field(&meta, path, "metric")?.as_str().unwrap_or("")).map_err(metadata_err)?;
-    let range = numbers::<2>(&meta, path, "value_range")?;
+    // A series whose every voxel is missing has no range: NaN, which JSON writes as null.
+    let range = match field(&meta, path, "value_range")? {
+        Value::Array(a) if a.len() == 2 && a.iter().all(Value::is_null) => [f64::NAN; 2],
+        _ => numbers::<2>(&meta, path, "value_range")?,
+    };
     let hashes = recorded_hashes(&meta, path)?;
     // The sizes the metadata gives, within the tree's limits, before anything of those sizes
     // is allocated; then the arrays' own metadata must agree with them.
@@ -916,6 +920,27 @@ mod tests {
         }
         let (tree, source, _) = w.finish(json!({"source": "test"}), &|_, _| {}).unwrap();
         (tree, source)
+    }
+
+    #[test]
+    fn a_series_of_missing_voxels_only_round_trips() {
+        let s = series();
+        let nothing = vec![f32::NAN; s.steps() * s.grid().voxels()];
+        let s = Arc::new(MemorySeries::new(s.grid().clone(), s.steps(), nothing).unwrap());
+        let options = BuildOptions { brick: 8, metric: Metric::Range };
+        let path = temp("all-missing");
+        let (written, _) = write(&path, &s, options);
+        let (opened, _, _) = open(&path).unwrap();
+        assert!(opened.value_range.iter().all(|v| v.is_nan()));
+        assert!(opened.stats.iter().all(|st| st.is_empty()));
+        let bits = |t: &Tree| {
+            t.stats
+                .iter()
+                .map(|st| [st.mean, st.spatial_error, st.temporal_error].map(f64::to_bits))
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(bits(&opened), bits(&written));
+        std::fs::remove_dir_all(&path).unwrap();
     }
 
     #[test]

@@ -6,7 +6,7 @@ use std::sync::Arc;
 
 use super::image_cache::{lock, read_brick, CacheKey, SharedCache};
 use super::transfer::Classifier;
-use crate::brick::BrickSource;
+use crate::brick::{BrickSource, LeafBox};
 use crate::tsp::{Kind, Tree, ViewOrder};
 
 /// What the prefetcher should read: the bricks that DATA items at `steps` will need.
@@ -40,24 +40,36 @@ impl Prefetcher {
                     while let Ok(newer) = rx.try_recv() {
                         job = newer;
                     }
+                    // A job reads whole steps, within half the budget: beyond it, what it
+                    // reads would evict the bricks and images of the frame on screen (or its
+                    // own first reads) before the next frame asks for them, and every brick
+                    // would be read twice.
+                    let allowance = lock(&cache).budget() / 2;
+                    let mut taken = 0;
                     for &t in &job.steps {
                         let Ok(items) = tree.select(t, job.spatial_tol, job.temporal_tol, job.order) else {
                             continue;
                         };
-                        for item in items.iter().filter(|i| i.kind == Kind::Data) {
-                            let leaf = tree.octree.nodes[item.node as usize].leaf as usize;
-                            let [lo, hi] = tree.padded_range(leaf, item.a as usize);
-                            if job.classifier.transparent_samples(lo, hi) {
-                                continue;
-                            }
-                            let key = CacheKey::Brick { leaf: leaf as u32, step: item.a };
-                            if lock(&cache).contains(&key) {
-                                continue;
-                            }
+                        let wanted: Vec<(usize, u32)> = items
+                            .iter()
+                            .filter(|i| i.kind == Kind::Data)
+                            .map(|i| (tree.octree.nodes[i.node as usize].leaf as usize, i.a))
+                            .filter(|&(leaf, a)| {
+                                let [lo, hi] = tree.padded_range(leaf, a as usize);
+                                !job.classifier.transparent_samples(lo, hi)
+                                    && !lock(&cache).contains(&CacheKey::Brick { leaf: leaf as u32, step: a })
+                            })
+                            .collect();
+                        let bytes: usize = wanted.iter().map(|&(leaf, _)| brick_bytes(&tree, leaf)).sum();
+                        taken += bytes;
+                        if taken > allowance {
+                            break;
+                        }
+                        for (leaf, a) in wanted {
                             // A brick that fails to read is left for the frame that needs it,
                             // which reports the error.
-                            if let Ok((brick, _)) = read_brick(source.as_ref(), leaf, item.a as usize) {
-                                lock(&cache).insert(key, brick);
+                            if let Ok((brick, _)) = read_brick(source.as_ref(), leaf, a as usize) {
+                                lock(&cache).insert(CacheKey::Brick { leaf: leaf as u32, step: a }, brick);
                                 counter.fetch_add(1, Ordering::Relaxed);
                             }
                         }
@@ -79,6 +91,13 @@ impl Prefetcher {
     pub(super) fn loaded(&self) -> u64 {
         self.loaded.load(Ordering::Relaxed)
     }
+}
+
+/// The bytes a leaf's brick takes in the cache, near enough: its padded voxels.
+fn brick_bytes(tree: &Tree, leaf: usize) -> usize {
+    let node = &tree.octree.nodes[tree.octree.leaves[leaf] as usize];
+    let (_, dims) = LeafBox { lo: node.lo, hi: node.hi }.padded();
+    dims.iter().product::<usize>() * std::mem::size_of::<f32>()
 }
 
 impl Drop for Prefetcher {

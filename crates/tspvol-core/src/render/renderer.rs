@@ -1245,6 +1245,27 @@ mod tests {
     }
 
     #[test]
+    fn prefetch_reads_nothing_ahead_that_the_budget_cannot_keep() {
+        // A budget of a few bricks: a step's bricks never fit beside the frame on screen, so
+        // reading them ahead would only read every brick twice.
+        let (tree, series) = setup([20, 12, 10], 5);
+        let s = settings(&tree, None, 30.0, false);
+        let budget = 3 * 11 * 11 * 11 * 4;
+        let plain = Renderer::new(tree.clone(), series.clone(), s.clone(), budget, None).unwrap();
+        let mut ahead = Renderer::new(tree.clone(), series.clone(), s, budget, None).unwrap();
+        ahead.set_prefetch(true);
+        let (mut read, mut read_ahead) = (0, 0);
+        for t in 0..5 {
+            let (a, b) = (plain.render(t, 0.0, 0.0).unwrap(), ahead.render(t, 0.0, 0.0).unwrap());
+            assert_eq!(a.image, b.image);
+            (read, read_ahead) = (read + a.stats.bricks_loaded, read_ahead + b.stats.bricks_loaded);
+        }
+        let prefetched = ahead.bricks_prefetched();
+        ahead.set_prefetch(false);
+        assert_eq!((prefetched, read_ahead), (0, read));
+    }
+
+    #[test]
     fn serial_equals_parallel() {
         let (tree, series) = setup([20, 12, 10], 2);
         let s = settings(&tree, Some(30.0), 60.0, true);

@@ -307,11 +307,13 @@ def test_bad_image_size(w, h, tree, tf, renderer, baseline):
     still_works(renderer, tree, baseline)
 
 
-@pytest.mark.parametrize("w,h", [(-1, 10), (10, -1), (-5, -5), (2**64, 10)])
+@pytest.mark.parametrize("w,h", [(-1, 10), (10, -1), (-5, -5), (2**64, 10), (-2**70, 10)])
 def test_negative_or_absurd_image_size(w, h, tree, tf, renderer, baseline):
     with pytest.raises(E.ParameterError) as ei:
         tspvol.Renderer(tree, w, h, transfer_function=tf)
-    check(ei, E.ParameterError, ValueError)
+    # The message names the side and the value given.
+    bad = ("width", w) if w < 0 or w > 2**32 else ("height", h)
+    check(ei, E.ParameterError, ValueError, f"{bad[0]} must be 1 to 16384 pixels, got {bad[1]}")
     with pytest.raises(E.ParameterError):
         renderer.size = (w, h)
     still_works(renderer, tree, baseline)
@@ -360,6 +362,22 @@ def test_orthographic_camera_behind_the_volume(tree, tf, renderer, baseline):
         with pytest.raises(E.CameraError):
             renderer.camera = cam
     assert renderer.camera == tspvol.Camera.orbit(tree, 30, 20)
+    still_works(renderer, tree, baseline)
+
+
+def test_a_camera_too_far_for_float32_sample_positions(tree, tf, renderer, baseline):
+    """Sample positions are float32 in voxel space: a field of view so narrow that the eye is
+    about 1e8 voxel lengths away (or an orthographic camera as far) would put every sample off
+    its place, so the camera is refused, naming the distance; a narrow 0.5 degrees is not."""
+    c = grid_center(tree)
+    for cam in (tspvol.Camera.orbit(tree, 30, 20, fov=1e-5), tspvol.Camera(tuple(c + (0, 0, 1e8)), tuple(c))):
+        with pytest.raises(E.CameraError) as ei:
+            tspvol.Renderer(tree, 16, 12, camera=cam, transfer_function=tf)
+        check(ei, E.CameraError, ValueError, "voxel lengths", "closer")
+        with pytest.raises(E.CameraError):
+            renderer.camera = cam
+    narrow = tspvol.Renderer(tree, 16, 12, camera=tspvol.Camera.orbit(tree, 30, 20, fov=0.5), transfer_function=tf)
+    assert narrow.render(1).stats["samples"] > 0
     still_works(renderer, tree, baseline)
 
 

@@ -844,18 +844,31 @@ impl TransferArg<'_> {
     }
 }
 
-/// An image side in pixels: any Python int, refused by the core's check when out of range.
-fn pixels(obj: &Bound<'_, PyAny>) -> PyResult<usize> {
-    Ok(obj.extract::<i64>().map_or(usize::MAX, |v| usize::try_from(v).unwrap_or(0)))
+/// An image side as given: its pixels when a `usize` holds them (the core refuses 0 and
+/// sides above its largest), else the value's repr, refused by `pixels` with it.
+struct Side(std::result::Result<usize, String>);
+
+fn side(obj: &Bound<'_, PyAny>) -> PyResult<Side> {
+    let pixels = obj.extract::<i64>().ok().and_then(|v| usize::try_from(v).ok());
+    Ok(Side(pixels.ok_or_else(|| obj.repr().map_or_else(|_| "?".to_string(), |r| r.to_string()))))
+}
+
+impl Side {
+    fn pixels(&self, name: &str) -> tspvol_core::Result<usize> {
+        self.0.clone().map_err(|given| {
+            let max = tspvol_core::render::camera::MAX_IMAGE_SIDE;
+            tspvol_core::Error::parameter("image size", format!("{name} must be 1 to {max} pixels, got {given}"))
+        })
+    }
 }
 
 /// A `tspvol.RenderSettings`, read by field name: every setting that changes pixels.
 #[derive(FromPyObject)]
 struct SettingsArg<'py> {
-    #[pyo3(attribute, from_py_with = pixels)]
-    width: usize,
-    #[pyo3(attribute, from_py_with = pixels)]
-    height: usize,
+    #[pyo3(attribute, from_py_with = side)]
+    width: Side,
+    #[pyo3(attribute, from_py_with = side)]
+    height: Side,
     #[pyo3(attribute)]
     camera: Option<CameraArg>,
     #[pyo3(attribute)]
@@ -882,8 +895,8 @@ impl SettingsArg<'_> {
             ));
         };
         Ok(RenderSettings {
-            width: self.width,
-            height: self.height,
+            width: self.width.pixels("width")?,
+            height: self.height.pixels("height")?,
             camera: camera.camera(),
             transfer: transfer.transfer()?,
             step: self.step,
@@ -900,7 +913,8 @@ impl SettingsArg<'_> {
 fn check_settings(settings: SettingsArg<'_>) -> PyResult<()> {
     let check = || -> tspvol_core::Result<()> {
         use tspvol_core::render::settings::{check_step, check_termination};
-        tspvol_core::render::camera::check_image_size(settings.width, settings.height)?;
+        let (width, height) = (settings.width.pixels("width")?, settings.height.pixels("height")?);
+        tspvol_core::render::camera::check_image_size(width, height)?;
         check_step(settings.step)?;
         check_termination(settings.termination)?;
         Mode::parse(&settings.mode)?;

@@ -104,6 +104,9 @@ fn normalize(a: [f64; 3]) -> Option<[f64; 3]> {
 
 pub const MAX_IMAGE_SIDE: usize = 16384;
 
+/// The farthest a ray may start from the grid's origin, in voxel lengths per axis (2^20).
+pub const MAX_RAY_ORIGIN: f64 = (1u64 << 20) as f64;
+
 pub fn check_image_size(width: usize, height: usize) -> Result<()> {
     for (name, v) in [("width", width), ("height", height)] {
         if v == 0 || v > MAX_IMAGE_SIDE {
@@ -198,6 +201,29 @@ impl View {
             eye: std::array::from_fn(|a| ((camera.position[a] - grid.origin[a]) / grid.spacing[a]) as f32),
             parallel: (std::array::from_fn(|a| (forward[a] / grid.spacing[a]) as f32), forward.map(|v| v as f32)),
         };
+        // Sample positions are float32 in voxel space, summed from the ray's origin: an origin
+        // 2^20 voxel lengths away puts them up to about 1/8 voxel off, and further out the
+        // frame loses its detail, then everything (a tiny field of view does that).
+        let origins: Vec<[f64; 3]> = if perspective {
+            vec![std::array::from_fn(|a| (camera.position[a] - grid.origin[a]) / grid.spacing[a])]
+        } else {
+            let [base, dx, dy] = &view.pixel;
+            let corners = [
+                (0.0, 0.0),
+                ((width - 1) as f64, 0.0),
+                (0.0, (height - 1) as f64),
+                ((width - 1) as f64, (height - 1) as f64),
+            ];
+            corners.iter().map(|&(x, y)| std::array::from_fn(|a| base[a] + x * dx[a] + y * dy[a])).collect()
+        };
+        let far = origins.iter().flatten().fold(0.0f64, |m, &c| m.max(c.abs()));
+        if far > MAX_RAY_ORIGIN {
+            return Err(Error::Camera(format!(
+                "rays would start {far:.3e} voxel lengths from the grid's origin, beyond {MAX_RAY_ORIGIN:.0}: \
+                 their samples (float32 in voxel space) would miss their places; bring the camera closer \
+                 (a larger zoom or field of view)"
+            )));
+        }
         if !perspective {
             // Orthographic rays start on the image plane through the camera, so the whole box
             // must lie in front of it or part of the volume would be cut away silently.
@@ -374,6 +400,22 @@ mod tests {
         assert!(matches!(View::new(&c, &g, 8, 8), Err(Error::Camera(_))));
         c.projection = Projection::Perspective { fov: 40.0 };
         assert!(View::new(&c, &g, 8, 8).is_ok());
+    }
+
+    #[test]
+    fn a_camera_too_far_for_float32_positions_is_refused() {
+        let g = grid();
+        let refused =
+            |c: &Camera| matches!(View::new(c, &g, 8, 8), Err(Error::Camera(m)) if m.contains("voxel lengths"));
+        // A field of view of 1e-4 degrees puts the eye about 1e7 voxel lengths away; 0.5 degrees
+        // is near enough.
+        assert!(refused(&Camera::orbit(&g, 30.0, 20.0, 1.0, Some(1e-4)).unwrap()));
+        assert!(View::new(&Camera::orbit(&g, 30.0, 20.0, 1.0, Some(0.5)).unwrap(), &g, 8, 8).is_ok());
+        // An orthographic camera moved 1e7 times as far back.
+        let mut c = Camera::orbit(&g, 30.0, 20.0, 1.0, None).unwrap();
+        assert!(View::new(&c, &g, 8, 8).is_ok());
+        c.position = std::array::from_fn(|a| c.look_at[a] + (c.position[a] - c.look_at[a]) * 1e7);
+        assert!(refused(&c));
     }
 
     #[test]

@@ -349,7 +349,15 @@ def test_the_viewer_renders_through_the_cluster(client, store):
     with running(create_app(store, client=client, max_sessions=2)) as url:
         with httpx.Client(base_url=url, timeout=60) as c:
             r = c.get(f"/api/frame?sid=cluster&{query}&fmt=png&ahead=0")
+            # Quality targets need a local renderer: the page is told so, and a target asked
+            # for all the same gives the exact frame (as in MIP), not an error.
+            info = c.get("/api/info").json()
+            exact = c.get("/api/frame?sid=cluster&w=48&h=40&t=5&psnr=40&az=50&fmt=png&ahead=0")
+            plain = c.get("/api/frame?sid=cluster&w=48&h=40&t=5&az=50&fmt=png&ahead=0")
     assert r.status_code == 200, r.text
+    assert store.summary_nbytes > 0 and info["targets"] is False
+    assert exact.status_code == 200, exact.text
+    assert np.array_equal(iio.imread(exact.content), iio.imread(plain.content))
     params = dict(p.split("=", 1) for p in query.split("&"))
     v = parse_view({k: x for k, x in params.items() if k in VIEW_KEYS}, Limits(steps=store.steps))
     local = tspvol.Renderer(store, v.width, v.height, v.camera(store), v.transfer_function(), step=v.step,

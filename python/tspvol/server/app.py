@@ -141,6 +141,7 @@ class Viewer:
             if len(times) != tree.steps:
                 raise ParameterError(f"times: {len(times)} values for a series of {tree.steps} steps")
         self.tree = tree
+        self.client = client
         self.title = title or "tspvol"
         self.times = times
         # The step is in voxel lengths: the longest ray has diagonal / voxel length of them.
@@ -201,8 +202,9 @@ class Viewer:
             "limits": {"max_side": self.limits.max_side, "min_side": self.limits.min_side,
                        "min_step": self.limits.min_step, "max_step": self.limits.max_step, "max_ahead": MAX_AHEAD,
                        "max_samples": self.limits.max_samples},
-            # Quality targets need the value summaries of a store of format version 2.
-            "targets": tree.summary_nbytes > 0,
+            # Quality targets and colour errors need the value summaries of a store of format
+            # version 2, and a local renderer (a cluster's workers traverse with the statistics).
+            "targets": tree.summary_nbytes > 0 and self.client is None,
             "memory_budget": self.sessions.budget,
             "max_sessions": self.sessions.max_sessions,
         })

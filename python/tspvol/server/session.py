@@ -164,6 +164,7 @@ class Session:
                  client=None):
         self.sid = sid
         self.tree = tree
+        self.client = client
         self.budget = budget
         self.times = times
         self._scheduler = scheduler
@@ -234,8 +235,9 @@ class Session:
 
     def targets(self, view: View) -> bool:
         """Whether quality targets work for ``view``: the tree has value summaries (a store of
-        format version 2) and the mode is composite."""
-        return self.tree.summary_nbytes > 0 and view.mode == "composite"
+        format version 2), the mode is composite and the frames are rendered here (a cluster's
+        workers traverse with the build's statistics)."""
+        return self.tree.summary_nbytes > 0 and view.mode == "composite" and self.client is None
 
     def _render(self, slot: _Slot, request: FrameRequest, ahead: bool) -> ServedFrame:
         """Renders with ``slot``'s renderer (the caller holds its lock)."""

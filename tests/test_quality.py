@@ -46,6 +46,17 @@ def test_psnr_is_the_closed_form_on_both_scales():
     assert quality.psnr(z, one) == pytest.approx(10.0 * math.log10(48.0), rel=1e-12)
 
 
+def test_psnr_is_reached_from_the_package_as_the_readme_writes_it():
+    """`tspvol.quality.psnr` after a plain `import tspvol` (a fresh interpreter)."""
+    import subprocess
+    import sys
+
+    code = ("import numpy as np, tspvol; z = np.zeros((4, 4, 3), np.uint8); o = z.copy(); o[1, 2, 0] = 255; "
+            "print(repr(tspvol.quality.psnr(z, o)))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert float(out) == pytest.approx(10.0 * math.log10(48.0), rel=1e-12)
+
+
 def test_psnr_agrees_with_scikit_image():
     from skimage.metrics import peak_signal_noise_ratio
 

@@ -8,7 +8,7 @@
 (64, 64, 4)
 """
 
-from . import datasets, errors, readers
+from . import datasets, errors, quality, readers
 from .camera import Camera
 from .render import DEFAULT_MEMORY_BUDGET, Frame, Renderer
 from .settings import RenderSettings
@@ -29,5 +29,6 @@ __all__ = [
     "datasets",
     "errors",
     "open",
+    "quality",
     "readers",
 ]

@@ -156,6 +156,19 @@ def test_load_input_errors(spec, error):
         load_input(spec)
 
 
+@pytest.mark.parametrize("spec", ["ocaen.nc:temperature", "runs/ocaen.h5:rho", "ocaen.zarr:u"])
+def test_a_missing_file_with_a_variable_is_reported_missing(tmp_path, monkeypatch, spec):
+    """FILE:VAR with no such FILE: the file is named missing (FileNotFoundError, exit code 2),
+    not taken for an unknown data set."""
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(FileNotFoundError, match=f"no such file.*'{spec.rpartition(':')[0]}'"):
+        load_input(spec)
+    result = invoke("build", spec, "-o", tmp_path / "x.tsp")
+    assert result.exit_code == 2, result.output
+    assert result.stderr.startswith("error: no such file") and spec.rpartition(":")[0] in result.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_load_input_maps_npy_files(tmp_path, tiny_data):
     path = tmp_path / "s.npy"
     np.save(path, tiny_data)

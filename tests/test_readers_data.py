@@ -397,6 +397,51 @@ def test_netcdf_decoded_dates_keep_their_units(tmp_path):
     assert reader.time_units == "hours since 2020-01-01"
 
 
+# Days since 0001-01-01 and the dates they are in each calendar (February has 30 days in 360_day).
+CALENDAR_DATES = {
+    "noleap": ["0001-01-01T00:00:00", "0001-02-01T00:00:00", "0001-03-01T00:00:00"],
+    "360_day": ["0001-01-01T00:00:00", "0001-02-02T00:00:00", "0001-02-30T00:00:00"],
+}
+
+
+@needs_xarray
+@pytest.mark.parametrize("calendar", CALENDAR_DATES)
+def test_netcdf_dates_of_a_model_calendar_build_and_show(tmp_path, calendar):
+    """CF times on a climate model's calendar decode to cftime dates, not datetime64: the store
+    records them as seconds since the first date, counted in their calendar, with the dates
+    and the calendar the file states; `tspvol info` shows them."""
+    from typer.testing import CliRunner
+
+    from tspvol.cli import app
+
+    days = np.array([0.0, 31.0, 59.0])
+    ds = dataset(coords=False).assign_coords(
+        time=("time", days, {"units": "days since 0001-01-01", "calendar": calendar}))
+    ds.to_netcdf(tmp_path / "model.nc")
+    tspvol.build(open_reader(tmp_path / "model.nc"), tmp_path / "model.tsp", brick=8, progress=False)
+    tree = tspvol.open(tmp_path / "model.tsp")
+    np.testing.assert_array_equal(tree.times, days * 86400.0)
+    meta = tree.metadata
+    assert meta["time_values"] == CALENDAR_DATES[calendar]
+    assert meta["time_units"] == "seconds since 0001-01-01T00:00:00" and meta["calendar"] == calendar
+
+    result = CliRunner().invoke(app, ["info", str(tmp_path / "model.nc"), "--brick", "8", "--no-progress"])
+    assert result.exit_code == 0, result.output
+    shown = " ".join(result.stdout.replace("│", " ").split())  # the table's cells, unwrapped
+    assert f"times 0 to 5.0976e+06 (seconds since 0001-01-01T00:00:00, {calendar} calendar)" in shown
+
+
+def test_times_neither_numbers_nor_dates_fail_before_any_step_is_read(tmp_path):
+    """The build records the times first, so times it cannot record refuse the build at once:
+    no step read, nothing written."""
+    reader = ArrayReader(series(), times=["dawn", "noon", "dusk"])
+    read = []
+    reader.read_step = lambda t: read.append(t)
+    with pytest.raises(E.InputTypeError, match="times must be numbers or dates"):
+        tspvol.build(reader, tmp_path / "s.tsp", progress=False)
+    assert read == [] and list(tmp_path.iterdir()) == []
+
+
 @needs_xarray
 def test_hdf5_time_dataset_beside_the_variable_gives_times(tmp_path):
     h5py = pytest.importorskip("h5py")

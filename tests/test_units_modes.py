@@ -5,6 +5,8 @@ default transfer function shows structure on the built-in sets and a heavy-taile
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 
@@ -197,16 +199,99 @@ def test_the_default_transfer_function_shows_structure(name):
     assert lo <= v0 < v1 <= hi
 
 
-def test_the_default_ramp_follows_the_quantiles():
-    """Opacity from the 25th to the 99.5th percentile of the finite values (numpy's quantiles
-    of the same voxels, within a histogram bin)."""
-    data = np.random.default_rng(1).gamma(2.0, 3.0, (3, 20, 24, 28)).astype(np.float32)
+def _blob_and_a_fill_value():
+    """A Gaussian blob with one voxel of 1e30 (a fill value no attribute flags)."""
+    z, y, x = np.meshgrid(*(np.linspace(-1, 1, n) for n in (18, 21, 26)), indexing="ij")
+    data = np.exp(-4 * (x**2 + y**2 + z**2))[None].repeat(2, 0).astype(np.float32)
+    data[:, 3, 3, 3] = 1e30
+    return data
+
+
+QUANTILE_SETS = {
+    "gamma": lambda rng: rng.gamma(2.0, 3.0, (3, 20, 24, 28)),
+    "blob and one 1e30 voxel": lambda rng: _blob_and_a_fill_value(),
+    "lognormal(0, 2)": lambda rng: rng.lognormal(0.0, 2.0, (2, 18, 21, 26)),
+    "lognormal(0, 3), log scale": lambda rng: rng.lognormal(0.0, 3.0, (2, 18, 21, 26)),
+    "normal, log scale": lambda rng: rng.normal(0.5, 1.0, (2, 18, 21, 26)),
+}
+
+
+@pytest.mark.parametrize("name", QUANTILE_SETS)
+def test_the_default_ramp_is_the_quantiles_of_the_voxels(name):
+    """Opacity from the 25th to the 99.5th percentile of the finite values, exactly numpy's
+    quantiles of the voxels (a small series is read whole), however heavy the tail; on a log
+    scale, of the values above 0. Missing voxels do not count."""
+    data = QUANTILE_SETS[name](np.random.default_rng(1)).astype(np.float32)
+    data[0, 2:5, 3:9, 4:7] = np.nan
+    data[-1, -1, -1, :5] = np.nan
+    log = name.endswith("log scale")
+    tf = tspvol.TransferFunction(scale="log" if log else "linear").resolve(build(data, brick=8))
+    (v0, a0), (v1, a1) = tf.opacity
+    counted = data[data > 0] if log else data
+    assert [v0, v1] == [float(q) for q in np.nanquantile(counted, [0.25, 0.995])]
+    assert tf.range == (v0, v1) and a0 == 0.0 and a1 > 0.0
+
+
+def test_the_default_ramp_of_unreadable_bricks_comes_from_their_statistics(tmp_path):
+    """A store whose bricks cannot be read still gets a ramp inside its value range (from the
+    leaf bricks' statistics)."""
+    import os
+
+    from store_corruption import brick_chunks
+    from tspvol.histogram import value_quantiles
+
+    data = np.random.default_rng(2).gamma(2.0, 3.0, (2, 16, 16, 16)).astype(np.float32)
+    build(data, brick=8, path=tmp_path / "s.tsp")
+    for chunk in brick_chunks(tmp_path / "s.tsp"):
+        os.remove(chunk)
+    tree = tspvol.open(tmp_path / "s.tsp")
+    assert value_quantiles(tree, [0.5])["source"] == "brick statistics"
+    (v0, _), (v1, _) = tspvol.TransferFunction().resolve(tree).opacity
+    lo, hi = tree.value_range
+    assert lo <= v0 < v1 <= hi
+
+
+# Plateaus: three quarters of the values or more at one value, so that the quantiles coincide.
+PLATEAUS = {
+    # a sparse blob above a zero background: the background transparent, the blob shown
+    "below a blob": (lambda d: np.where(d > 0.9, d, 0.0), lambda d: (0.0, float(d.max()))),
+    # the largest value everywhere but in a dip: the plateau shown, what lies below fading out
+    "above a dip": (lambda d: np.where(d > 0.5, 1.0 - d, 0.5), lambda d: (float(d.min()), 0.5)),
+}
+
+
+@pytest.mark.parametrize("name", PLATEAUS)
+def test_the_default_ramp_over_a_plateau(name):
+    z, y, x = np.meshgrid(*(np.linspace(-1, 1, 16),) * 3, indexing="ij")
+    blob = np.exp(-4 * (x**2 + y**2 + z**2))[None].repeat(2, 0)
+    shape, expected = PLATEAUS[name]
+    data = shape(blob).astype(np.float32)
+    (v0, a0), (v1, a1) = tspvol.TransferFunction().resolve(build(data, brick=8)).opacity
+    assert (v0, v1) == expected(data) and a0 == 0.0 and a1 > 0.0
+
+
+@pytest.mark.parametrize("scale", ["linear", "log"])
+@pytest.mark.parametrize("mode", ["composite", "mip"])
+def test_constant_data_shows_under_the_default_transfer_function(scale, mode):
+    """Every value the same: opaque wherever a ray crosses the box (the pixels an opacity of
+    1 everywhere covers), coloured from the middle of the colour map, as the reference draws it."""
+    import matplotlib
+
+    data = np.full((2, 16, 12, 20), 5.0, np.float32)
     tree = build(data, brick=8)
-    tf = tspvol.TransferFunction().resolve(tree)
-    (v0, _), (v1, _) = tf.opacity
-    bin_width = (data.max() - data.min()) / 4096
-    assert abs(v0 - np.quantile(data, 0.25)) <= 2 * bin_width
-    assert abs(v1 - np.quantile(data, 0.995)) <= 2 * bin_width
+    camera = tspvol.Camera.orbit(tree, 35, 25, zoom=0.8)
+    frame = tspvol.Renderer(tree, 40, 36, camera=camera, transfer_function=tspvol.TransferFunction(scale=scale),
+                            mode=mode).render(1)
+    opaque = tspvol.TransferFunction("viridis", [(0.0, 1.0)])
+    covered = tspvol.Renderer(tree, 40, 36, camera=camera, transfer_function=opaque).render_reference(1)
+    covered = covered.image[..., 3] > 0
+    assert 0.2 < covered.mean() < 0.9  # the box and space around it
+    alpha = frame.image[..., 3]
+    assert (alpha[covered] > 0).all() and (alpha[~covered] == 0).all()
+    r = tspvol.Renderer(tree, 40, 36, camera=camera, transfer_function=tspvol.TransferFunction(scale=scale), mode=mode)
+    assert max_diff(r.render(1), r.render_reference(1)) <= TOL
+    viridis = matplotlib.colormaps["viridis"](np.linspace(0, 1, 256))[:, :3]
+    assert np.abs(frame.image[covered][:, :3] - (viridis[127] + viridis[128]) / 2).max() <= 1e-5
 
 
 # --------------------------------------------------------------------------- missing voxels
@@ -261,6 +346,22 @@ def test_a_brick_missing_at_one_step_is_not_reused_across_it():
     r = tspvol.Renderer(tree, 40, 40, camera=tspvol.Camera.orbit(tree, 30, 20), transfer_function=tf)
     for t in range(tree.steps):
         assert max_diff(r.render(t, 0.0, 1e-9), r.render_reference(t)) <= TOL
+
+
+def test_a_grid_one_voxel_thick_is_warned_about_and_renders_nothing():
+    """A grid of one voxel along an axis has no volume between its voxel centres: the renderer
+    says so, and its frames (and the reference's) are indeed empty."""
+    data = np.random.default_rng(1).random((2, 1, 7, 9)).astype(np.float32)
+    tree = build(data, brick=8)
+    tf = tspvol.TransferFunction(opacity=[(0.0, 0.5)], range=(0.0, 1.0))
+    with pytest.warns(UserWarning, match="one voxel along z"):
+        r = tspvol.Renderer(tree, 16, 16, camera=tspvol.Camera.orbit(tree, 30, 89), transfer_function=tf)
+    for frame in (r.render(0), r.render_reference(0)):
+        assert frame.stats["samples"] == 0 and not frame.image[..., 3].any()
+    thick = build(np.concatenate([data, data], axis=1), brick=8)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        tspvol.Renderer(thick, 16, 16, transfer_function=tf)
 
 
 def test_a_sample_reading_a_missing_voxel_is_transparent():

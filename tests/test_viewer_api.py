@@ -171,14 +171,16 @@ def test_mip_frame_equals_the_renderers(server, tree):
 
 def test_the_default_transfer_function_is_chosen_from_the_data(server, tree):
     image, _ = frame(server, f"sid=auto&t=2&{SIZE}&fmt=png&ahead=0")
-    r = tspvol.Renderer(tree, 48, 40, transfer_function=tspvol.TransferFunction())  # resolved from the histogram
+    r = tspvol.Renderer(tree, 48, 40, transfer_function=tspvol.TransferFunction())  # resolved from the data
     assert np.array_equal(image, r.render(2).to_uint8())
     assert image.std() > 5  # it shows structure
 
 
 @pytest.mark.parametrize("view", ["", "&step=0.25&shading=1", "&fov=35&zoom=1.3", "&mode=mip"])
 def test_the_step_is_in_voxel_lengths_whatever_the_units(view):
-    """A data set in metres (spacing 0.0016) gives the frames of the same data on a unit grid."""
+    """A data set in metres (spacing 0.0016) gives the frames of the same data on a unit grid
+    (to 1e-5, as the renderer's own frames agree: at most one level of 255 where that difference
+    crosses a rounding boundary)."""
     data = tspvol.datasets.shock_wave(nx=33, ny=17, nz=11, steps=2)
     frames = []
     for spacing in (None, (0.0016,) * 3):
@@ -188,7 +190,7 @@ def test_the_step_is_in_voxel_lengths_whatever_the_units(view):
             assert info["defaults"]["step"] == "0.5" and info["limits"]["min_step"] == 0.05
             frames.append(frame(c, f"t=1&az=40&el=15&w=61&h=47&fmt=png&ahead=0{view}")[0])
     assert frames[0].std() > 5
-    assert np.array_equal(frames[0], frames[1])
+    assert np.abs(frames[0].astype(int) - frames[1]).max() <= 1
 
 
 # ----------------------------------------------------------------------------- slices

@@ -340,7 +340,7 @@ class ViewOptions(OptionGroup):
     opacity: Optional[str] = _option(typer.Option(
         None, metavar="V:A,V:A,...",
         help="Opacity control points value:alpha (alpha per voxel length), ascending in value. "
-             "Default: chosen from the data's histogram (a ramp from its 25th to its 99.5th percentile)."),
+             "Default: chosen from the data's values (a ramp from their 25th to their 99.5th percentile)."),
         Optional[str])
     value_range: Optional[str] = _option(typer.Option(
         None, "--range", metavar="LO,HI",
@@ -650,6 +650,8 @@ def summary_table(summary: dict[str, Any], build_s: float, title: str):
     name = summary.get("long_name") or summary.get("name")
     units = summary.get("units")
     time_units = summary.get("time_units")
+    if summary.get("calendar"):
+        time_units = f"{time_units}, {summary['calendar']} calendar"
     times = summary.get("times")
     rows = [
         ("shape", f"{T} steps x {nz} x {ny} x {nx} (T, nz, ny, nx)"),

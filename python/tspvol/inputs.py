@@ -9,6 +9,10 @@
                                Zarr, a ``.pvd`` or ``.vti`` files, a directory or glob of
                                per-step ``.npy`` (or raw) files
 ``path/to/data.nc:rho``        the same with the variable (or VTK array) named after a colon
+
+A name with a path separator, a glob or the ending of a file format (``.npy``, ``.nc``, ...)
+is a path, before a ``:VAR`` too, whether or not it exists: a misspelt file is reported as
+missing (``FileNotFoundError``), not as an unknown data set.
 """
 
 from __future__ import annotations
@@ -86,9 +90,10 @@ def _looks_like_path(spec: str) -> bool:
 
 
 def _names_a_variable(spec: str) -> bool:
-    """``data.nc:rho`` with ``data.nc`` there (``open_reader`` splits it)."""
+    """``data.nc:rho``, a path and a variable (``open_reader`` splits them): a path there or
+    not, so that a misspelt file is reported missing rather than as an unknown data set."""
     path, colon, var = spec.rpartition(":")
-    return bool(colon and var and (os.path.exists(path) or glob.has_magic(path)))
+    return bool(colon and var and _looks_like_path(path))
 
 
 def _generate(name: str, sizes: str, spec: str) -> np.ndarray:

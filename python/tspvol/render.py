@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import numbers
+import warnings
 from typing import Any, Iterable, Iterator
 
 import numpy as np
@@ -149,6 +150,13 @@ class Renderer:
         chosen = base.replace(**changes) if changes else base
         self._tree = tree
         self._settings = chosen.resolve(tree)
+        flat = [axis for axis, n in zip("zyx", tree.shape[1:]) if n < 2]
+        if flat:
+            # DESIGN.md's volume runs from the first voxel centre to the last: none of it along
+            # an axis of one voxel.
+            warnings.warn(f"the grid has one voxel along {' and '.join(flat)}: the volume between its first and "
+                          "last voxel centres has no thickness there, so rays take no samples and frames are "
+                          "empty", UserWarning, stacklevel=2)
         budget = DEFAULT_MEMORY_BUDGET if memory_budget is None else parse_bytes(memory_budget)
         if budget > 2**62:
             raise ParameterError(f"memory_budget of {budget} bytes is beyond any machine")

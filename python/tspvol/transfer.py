@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 from typing import Any, Sequence
 
@@ -56,26 +57,40 @@ def mean_chord(tree) -> float:
 
 def default_range(tree, positive: bool = False) -> tuple[float, float]:
     """The values the default opacity ramps over: DEFAULT_RAMP's quantiles of ``tree``'s
-    values (of its values above 0 when ``positive``, for a log scale). The histogram is counted
-    once per tree."""
-    from .histogram import quantiles, value_histogram
+    values (of its values above 0 when ``positive``, for a log scale), read once per tree.
 
-    hist = getattr(tree, "_default_histogram", None)
-    if hist is None:
-        hist = value_histogram(tree)
-        tree._default_histogram = hist
-    vmax = float(hist["edges"][-1])
-    if positive:
-        edges = np.asarray(hist["edges"])
-        counts = np.where(edges[:-1] > 0, hist["counts"], 0)
-        if vmax <= 0 or counts.sum() == 0:
+    Where the two coincide at v, at least three quarters of the values equal v (a plateau):
+    the ramp then runs from v to the largest value, so that what rises out of the plateau
+    shows; to v from the smallest value when v is the largest, so that the plateau itself
+    shows; and it is (v, v) when every value is v (constant data, see ``resolve``)."""
+    from .histogram import value_quantiles
+
+    found = getattr(tree, "_default_quantiles", None)
+    if found is None:
+        found = value_quantiles(tree, (0.0, *DEFAULT_RAMP, 1.0))
+        tree._default_quantiles = found
+    quantiles = found["positive" if positive else "values"]
+    if quantiles is None:
+        if positive:
             raise ParameterError("transfer function: a log scale needs values > 0 and the data has none; "
                                  "give a range with low > 0")
-        hist = {"edges": hist["edges"], "counts": counts}
-    lo, hi = quantiles(hist, DEFAULT_RAMP)
-    if not hi > lo:
-        hi = vmax if vmax > lo else lo + 1.0
-    return lo, hi
+        return 0.0, 1.0  # every voxel missing: nothing is drawn whatever the ramp
+    smallest, lo, hi, largest = quantiles
+    if hi > lo:
+        return lo, hi
+    if largest > lo:
+        return lo, largest
+    return smallest, lo
+
+
+def _constant(value: float, log: bool) -> tuple[float, float]:
+    """A colour range centred on ``value``, which then takes the middle of the colour map as
+    the core colours data of a range of zero width (half a unit either side, on the log of the
+    value for a log scale; for large values a width that their rounding keeps)."""
+    if log:
+        return value * math.exp(-0.5), value * math.exp(0.5)
+    half = max(0.5, abs(value) * 1e-3)
+    return value - half, value + half
 
 
 def _points(opacity: Any) -> tuple[tuple[float, float], ...]:
@@ -104,12 +119,15 @@ class TransferFunction:
     between them and clamped beyond the ends, alpha being the opacity of a slab ``unit`` world
     units thick (None: one voxel length, the smallest voxel spacing).
 
-    Left out, the opacity and the range are chosen from the data's histogram so that a first
+    Left out, the opacity and the range are chosen from the data's values so that a first
     frame shows structure: opacity 0 at the 25th percentile of the (finite) values rising
     linearly to the 99.5th percentile and constant above, the top alpha being 12 over the
     box's mean chord length in voxel lengths (a ray of average length through values at or
     above the 99.5th percentile is 1 - e^-12 opaque), and the colour map over that interval.
-    With opacity points given and no range, the colour map spans the data's range.
+    Where the two percentiles are one value (a plateau), the ramp runs from it to the largest
+    value, or from the smallest to it when it is the largest; constant data is drawn at the
+    top alpha in the middle of the colour map. With opacity points given and no range, the
+    colour map spans the data's range.
     """
 
     colormap: Any = "viridis"
@@ -144,7 +162,11 @@ class TransferFunction:
             return self
         lo, hi = self.range if self.range is not None else default_range(tree, positive=self.scale == "log")
         alpha = min(1.0, DEFAULT_RAMP_OPACITY / max(mean_chord(tree) / min(tree.spacing), 1.0))
-        return dataclasses.replace(self, opacity=((lo, 0.0), (hi, alpha)), range=(lo, hi))
+        if hi > lo:
+            return dataclasses.replace(self, opacity=((lo, 0.0), (hi, alpha)), range=(lo, hi))
+        # Constant data: a ramp that starts at its value would hide it all; the top alpha everywhere.
+        lo, hi = _constant(lo, log=self.scale == "log")
+        return dataclasses.replace(self, opacity=((lo, alpha), (hi, alpha)), range=(lo, hi))
 
     @property
     def table(self) -> np.ndarray:

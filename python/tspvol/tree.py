@@ -251,6 +251,7 @@ class Tree:
             "units": meta.get("units"),
             "times": None if self.times is None else (float(self.times[0]), float(self.times[-1])),
             "time_units": meta.get("time_units"),
+            "calendar": meta.get("calendar"),
             "source": meta.get("source"),
             # DESIGN.md: the root's spatial error is +inf exactly when some voxel is missing.
             "missing_voxels": "all" if math.isnan(root_mean) else ("some" if math.isinf(root_error) else "none"),
@@ -418,6 +419,8 @@ def build(
     elif not 0 < brick <= 2**16:  # beyond what usize conversion takes; the core checks the rest
         raise ParameterError(f"brick: must be a power of two from 8 to 128, got {brick}")
     target = _location(path, storage_options)
+    # Before any step is read or written: times that cannot be recorded fail the build here.
+    attributes = _attributes(reader, data)
     # The core checks the target, writes a store atomically (docs/store.md) or keeps the
     # bricks in memory; this side reads the input one step at a time.
     writer = _core.CoreTreeWriter(target, shape, int(brick), metric, spacing, origin)
@@ -427,7 +430,6 @@ def build(
                 writer.write_step(t, _float32(reader.read_step(t)))
                 if update is not None:
                     update(t + 1, shape[0])
-        attributes = _attributes(reader, data)
         with _progress_bar(progress, "building TSP tree" if target is None else "computing statistics", "brick") as update:
             core, meta = writer.finish(json.dumps(attributes), update)
     except BaseException:
@@ -467,17 +469,34 @@ def _attributes(reader, data) -> dict:
     }
     times = getattr(reader, "times", None)
     if times is not None:
-        values = np.asarray(times)
-        if np.issubdtype(values.dtype, np.datetime64):
-            attributes["time_values"] = [str(v) for v in values]
-            values = (values - values[0]) / np.timedelta64(1, "s")
-            attributes["time_units"] = f"seconds since {attributes['time_values'][0]}"
-        attributes["times"] = [float(v) for v in values]
+        attributes.update(_time_attributes(np.asarray(times), attributes["source"]))
     for key in ("name", "long_name", "units", "time_units"):
         value = getattr(reader, key, None)
         if value is not None and key not in attributes:
             attributes[key] = str(value)
     return attributes
+
+
+def _time_attributes(values: np.ndarray, source: str) -> dict:
+    """``times`` as numbers. Dates become seconds since the first (``time_units`` says which),
+    and are kept as ISO 8601 text in ``time_values``: numpy's datetime64, and cftime's dates,
+    which xarray decodes CF times to where datetime64 cannot hold them (the noleap and 360_day
+    calendars of climate models, years beyond 1678 to 2262); their differences are taken in
+    their own calendar, which ``calendar`` names."""
+    if np.issubdtype(values.dtype, np.datetime64):
+        dates = [str(v) for v in values]
+        seconds = (values - values[0]) / np.timedelta64(1, "s")
+        return {"time_values": dates, "time_units": f"seconds since {dates[0]}", "times": [float(s) for s in seconds]}
+    try:
+        if values.dtype == object and all(hasattr(v, "calendar") for v in values):  # cftime dates
+            first = values[0]
+            dates = [v.isoformat() for v in values]
+            return {"time_values": dates, "time_units": f"seconds since {dates[0]}", "calendar": str(first.calendar),
+                    "times": [(v - first).total_seconds() for v in values]}
+        return {"times": [float(v) for v in values]}
+    except (TypeError, ValueError, AttributeError):
+        raise InputTypeError(f"{source}: times must be numbers or dates, got {values.ravel()[:3].tolist()!r}"
+                             + (" ..." if values.size > 3 else "")) from None
 
 
 class _ArraySteps:

@@ -77,6 +77,8 @@ def build(
     elif not 0 < brick <= 2**16:
         raise ParameterError(f"brick: must be a power of two from 8 to 128, got {brick}")
     target = _tree._location(path, storage_options)
+    # Before any step is read or written: times that cannot be recorded fail the build here.
+    attributes = _tree._attributes(reader, data)
     series = (tuple(int(n) for n in shape), int(brick), metric, tuple(spacing), tuple(origin))
     parts = _core.CorePartsBuild(target, *series)
     futures: list = []
@@ -103,7 +105,6 @@ def build(
                                      (lo, hi), pure=False) for g in groups]
             stats = _gather(client, futures, update, leaves, lambda result: len(result[1]))
         per_leaf = [values for _, group in sorted(stats, key=lambda s: s[0]) for values in group]
-        attributes = _tree._attributes(reader, data)
         attributes["built_by_workers"] = count
         core, meta = parts.finish(ranges, hashes.ravel(), per_leaf, json.dumps(attributes))
     except BaseException:

@@ -38,8 +38,10 @@ where the input does not say:
                 else the grid attributes below
 ``origin``      ``(x0, y0, z0)``, the position of voxel (0, 0, 0), from the same places
 ``times``       one value per step: the time coordinate (xarray; datetime64 for CF
-                dates), the ``timestep`` attributes of a ``.pvd``, or a 1-D array named
-                like time beside the variable (HDF5, Zarr group)
+                dates, cftime dates where datetime64 cannot hold them: calendars such as
+                noleap and 360_day, years beyond 1678 to 2262), the ``timestep``
+                attributes of a ``.pvd``, or a 1-D array named like time beside the
+                variable (HDF5, Zarr group)
 ``time_units``  the ``units`` attribute of that time coordinate or array (for decoded
                 CF dates the units they were stored in, e.g. ``days since 2000-01-01``)
 ==============  ==================================================================
@@ -203,12 +205,14 @@ def open_reader(spec: Any, *, var: str | None = None, time_dim: str | None = Non
 
 
 def _split_variable(spec: str, var: str | None) -> tuple[str, str | None]:
-    """``("data.nc", "rho")`` for ``data.nc:rho`` when ``data.nc`` exists (or is a glob) and the
-    whole does not; else ``spec`` and ``var`` as they are."""
+    """``("data.nc", "rho")`` for ``data.nc:rho`` when ``data.nc`` exists, is a glob or is named
+    like a file of a format that has variables (missing, it is then the file reported), and the
+    whole does not exist; else ``spec`` and ``var`` as they are."""
     if os.path.exists(spec) or ":" not in spec:
         return spec, var
     path, _, name = spec.rpartition(":")
-    if not name or not (os.path.exists(path) or globlib.has_magic(path)):
+    has_variables = "var" in getattr(_BY_SUFFIX.get(os.path.splitext(path)[1].lower()), "options", ())
+    if not name or not (os.path.exists(path) or globlib.has_magic(path) or has_variables):
         return spec, var
     if var is not None:
         raise ParameterError(f"{spec!r}: the variable is given twice (after ':' and as var={var!r})")

@@ -216,7 +216,9 @@ def _time_values(dataset: Any, time_dim: str, steps: int, exclude: str) -> tuple
         found = beside[name] if name is not None else None
     if found is None:
         return None, None
-    # CF dates are decoded to datetime64; their units ("days since ...") move to the encoding.
+    # CF dates are decoded to datetime64 (cftime dates where datetime64 cannot hold them, kept
+    # as they are: the build records both kinds); their units ("days since ...") move to the
+    # encoding.
     units = found.attrs.get("units", getattr(found, "encoding", {}).get("units"))
     return np.asarray(found.values), text(units)
 

@@ -21,7 +21,7 @@ zoom       zoom factor (1 frames the whole volume)                      1
 fov        vertical field of view in degrees; empty for orthographic    (orthographic)
 cmap       matplotlib colour map name                                   viridis
 op         opacity points ``value:alpha,value:alpha,...`` (alpha per    (chosen from the
-           voxel length)                                                data's histogram)
+           voxel length)                                                data's values)
 range      colour range ``low,high``; empty: the default ramp's range   (see op)
            without ``op``, the data range with it
 scale      colour scale, ``linear`` or ``log``                          linear

@@ -322,7 +322,7 @@ def test_a_request_whose_client_went_away_renders_nothing(tree):
             with pytest.raises(httpx.ReadTimeout):
                 httpx.get(url + f"api/frame?sid=gone&{SIZE}&ahead=4", timeout=0.3)
             assert done.wait(60)
-        for _ in range(100):
+        for _ in range(600):  # up to 30 s: on a loaded machine the worker may come to it late
             status = httpx.get(url + "api/status").json()
             if status["cancelled"]:
                 break

@@ -157,3 +157,35 @@ def test_ctrl_c_stops_the_statistics_of_a_build(monkeypatch):
         time.sleep(10)
     assert made and hasattr(made[0], "took"), "the signal came before the statistics"
     assert made[0].took < BOUND
+
+
+def test_ctrl_c_after_the_new_store_is_in_place_lets_the_build_finish(tmp_path):
+    """Ctrl-C while a rebuild removes the store it replaced (the new one already in place,
+    which cannot be taken back): the build finishes and says so, exit 0, the new store there;
+    before, it raised with the new store in place."""
+    import glob
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = str(Path(sys.executable).with_name("tspvol"))
+    store = tmp_path / "s.tsp"
+    subprocess.run([script, "build", "shock_wave", "-o", str(store)], check=True, capture_output=True)
+    created = lambda: json.loads((store / "zarr.json").read_text())["attributes"]["tspvol"]["created"]  # noqa: E731
+    before = created()
+    time.sleep(1.1)  # `created` is to the second
+    p = subprocess.Popen([script, "build", "shock_wave", "-o", str(store)], stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True)
+    seen = False
+    while not seen and p.poll() is None:
+        seen = bool(glob.glob(f"{store}.old-*"))
+        time.sleep(0.002)
+    if seen:
+        p.send_signal(signal.SIGINT)
+    out, err = p.communicate(timeout=120)
+    if not seen:
+        pytest.skip("the replaced store was gone before it could be interrupted")
+    assert p.returncode == 0, err
+    assert out.startswith(f"wrote {store}") and created() != before
+    assert glob.glob(f"{store}*") == [str(store)]

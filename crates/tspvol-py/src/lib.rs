@@ -49,6 +49,22 @@ fn interruptible<T: Send>(
     interruptible_in(py, None, cancel, work)
 }
 
+/// `interruptible` for work whose success cannot be taken back (a store put in place: what is
+/// left after that is removing the store it replaced). A signal that comes too late to stop it
+/// gives way to its result: the build is done, and says so, rather than raising with the new
+/// store in place.
+fn interruptible_to_the_end<T: Send>(
+    py: Python<'_>,
+    cancel: &Cancel,
+    work: impl FnOnce() -> tspvol_core::Result<T> + Send,
+) -> PyResult<T> {
+    if !on_main_thread(py)? {
+        return py.detach(work).map_err(to_py);
+    }
+    let outcome = py.detach(|| rayon::in_place_scope(|scope| hand_over(scope, cancel, work, true)))?;
+    outcome.map_err(to_py)
+}
+
 /// `interruptible` whose work, on the main thread, goes to `pool` (a renderer's own: the work
 /// then runs in it without a second hand-over) or, for None, to rayon's global pool.
 fn interruptible_in<T: Send>(
@@ -61,18 +77,19 @@ fn interruptible_in<T: Send>(
         return py.detach(work).map_err(to_py);
     }
     let outcome = py.detach(|| match pool {
-        Some(pool) => pool.in_place_scope(|scope| hand_over(scope, cancel, work)),
-        None => rayon::in_place_scope(|scope| hand_over(scope, cancel, work)),
+        Some(pool) => pool.in_place_scope(|scope| hand_over(scope, cancel, work, false)),
+        None => rayon::in_place_scope(|scope| hand_over(scope, cancel, work, false)),
     })?;
     outcome.map_err(to_py)
 }
 
 /// Spawns `work` in `scope` and waits for it, running the signal handlers every `SIGNAL_POLL`
-/// (`interruptible`).
+/// (`interruptible`); with `keep_done`, work that succeeds all the same returns its result.
 fn hand_over<'s, T: Send + 's>(
     scope: &rayon::Scope<'s>,
     cancel: &Cancel,
     work: impl FnOnce() -> tspvol_core::Result<T> + Send + 's,
+    keep_done: bool,
 ) -> PyResult<tspvol_core::Result<T>> {
     let (done, finished) = mpsc::channel();
     scope.spawn(move |_| {
@@ -85,9 +102,11 @@ fn hand_over<'s, T: Send + 's>(
                 if let Err(signal) = Python::attach(|py| py.check_signals()) {
                     cancel.set();
                     // The work's own result (an error, or what it finished before it saw the
-                    // token) gives way to the signal's exception.
-                    let _ = finished.recv();
-                    return Err(signal);
+                    // token) gives way to the signal's exception, unless it is kept.
+                    return match finished.recv() {
+                        Ok(Ok(done)) if keep_done => Ok(Ok(done)),
+                        _ => Err(signal),
+                    };
                 }
             }
             // The work panicked: the scope raises its panic on return.
@@ -495,10 +514,11 @@ impl CoreTreeWriter {
         let attributes: serde_json::Value = serde_json::from_str(attributes)
             .map_err(|e| to_py(tspvol_core::Error::parameter("store attributes", e.to_string())))?;
         let report = progress_callback(progress);
-        let (tree, source, meta): (_, Arc<dyn BrickSource>, _) = interruptible(py, &self.cancel, || match writer {
-            Writer::Memory(w) => w.finish(&report).map(|(t, b)| (t, Arc::new(b) as _, serde_json::json!({}))),
-            Writer::Store(w) => w.finish(attributes, &report).map(|(t, s, m)| (t, Arc::new(s) as _, m)),
-        })?;
+        let (tree, source, meta): (_, Arc<dyn BrickSource>, _) =
+            interruptible_to_the_end(py, &self.cancel, || match writer {
+                Writer::Memory(w) => w.finish(&report).map(|(t, b)| (t, Arc::new(b) as _, serde_json::json!({}))),
+                Writer::Store(w) => w.finish(attributes, &report).map(|(t, s, m)| (t, Arc::new(s) as _, m)),
+            })?;
         Ok((CoreTree { tree: Arc::new(tree), source }, meta.to_string()))
     }
 

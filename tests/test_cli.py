@@ -133,6 +133,22 @@ def test_console_script_reports_errors_without_traceback(tmp_path):
     assert proc.stdout == ""
 
 
+def test_progress_asked_for_shows_in_a_log(tmp_path):
+    """`--progress` into a pipe (a batch job's log): the bars are there, redrawn seldom; by
+    default a pipe gets none."""
+    script = Path(sys.executable).with_name("tspvol")
+
+    def build(*flags: str) -> str:
+        proc = subprocess.run([str(script), "build", TINY, "-o", str(tmp_path / f"s{len(flags)}.tsp"), *flags],
+                              capture_output=True, text=True, timeout=120)
+        assert proc.returncode == 0, proc.stderr
+        return proc.stderr
+
+    shown = build("--progress")
+    assert "writing store" in shown and "computing statistics" in shown
+    assert "writing store" not in build()
+
+
 @pytest.mark.parametrize("command", [[], ["render"], ["info"], ["demo"]])
 def test_help_everywhere(command):
     result = invoke(*command, "--help")

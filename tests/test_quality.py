@@ -134,6 +134,23 @@ def test_a_failed_movie_leaves_nothing(tmp_path):
         check_movie_path(tmp_path / "missing" / "m.gif")
 
 
+def test_two_writers_of_one_movie_keep_apart(tmp_path):
+    """Two runs writing the same movie at once: each writes a partial file of its own, and the
+    movie in place is whole, the one closed last."""
+    path = tmp_path / "m.mp4"  # written while frames come, not at the end as a GIF
+    a, b = MovieWriter(path, 5, 16, 16), MovieWriter(path, 5, 16, 16)
+    assert a.partial != b.partial and a.partial.parent == path.parent
+    for i in range(3):
+        a.append(np.full((16, 16, 3), 40 * i, dtype=np.uint8))
+        b.append(np.full((16, 16, 3), 200, dtype=np.uint8))
+    b.append(np.full((16, 16, 3), 10, dtype=np.uint8))
+    a.close()
+    assert len(iio.imread(path, index=None)) == 3
+    b.close()
+    assert len(iio.imread(path, index=None)) == 4
+    assert not list(tmp_path.glob(".*partial*"))
+
+
 # --------------------------------------------------------------------------- the machine
 def test_machine_description():
     d = machine.describe()

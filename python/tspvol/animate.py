@@ -19,6 +19,7 @@ from __future__ import annotations
 import csv
 import math
 import os
+import secrets
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Sequence
@@ -224,7 +225,9 @@ def _bar(total: int, enabled: bool):
         return None
     from tqdm.auto import tqdm
 
-    return tqdm(total=total, desc="animating", unit="frame")
+    from .tree import progress_pace
+
+    return tqdm(total=total, desc="animating", unit="frame", **progress_pace())
 
 
 def _row(i: int, frame: Frame, degrees: float, times) -> dict[str, Any]:
@@ -236,7 +239,7 @@ def _row(i: int, frame: Frame, degrees: float, times) -> dict[str, Any]:
 
 
 def _write_stats(path: Path, rows: list[dict[str, Any]]) -> None:
-    tmp = path.with_name(f".{path.name}.partial")
+    tmp = path.with_name(f".{path.name}.partial-{os.getpid()}-{secrets.token_hex(4)}")
     with open(tmp, "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=STATS_COLUMNS)
         w.writeheader()

@@ -164,7 +164,10 @@ def _make_dirs(out: Path) -> dict[str, Path]:
 def _progress_bar(total: int, enabled: bool):
     from tqdm.auto import tqdm
 
-    return tqdm(total=total, desc="rendering frames", unit="frame", file=sys.stderr, disable=not enabled, leave=False)
+    from .tree import progress_pace
+
+    return tqdm(total=total, desc="rendering frames", unit="frame", file=sys.stderr, disable=not enabled, leave=False,
+                **progress_pace())
 
 
 def _render_animation(scene: _Scene, dirs: dict[str, Path], bar, timings: dict[str, float]) -> dict[str, Any]:

@@ -16,6 +16,7 @@ frames once, with their durations summed (Pillow's encoder does this).
 from __future__ import annotations
 
 import os
+import secrets
 from pathlib import Path
 from typing import Iterable
 
@@ -50,7 +51,8 @@ class MovieWriter:
 
     def __init__(self, path: str | os.PathLike, fps: float, width: int, height: int):
         self.path = check_movie_path(path)
-        self.partial = self.path.with_name(f".{self.path.stem}.partial{self.path.suffix}")
+        # A name of its own: two runs writing the same movie each write their own partial file.
+        self.partial = self.path.with_name(f".{self.path.stem}.partial-{os.getpid()}-{secrets.token_hex(4)}{self.path.suffix}")
         self.fps = float(fps)
         self.size = (int(width), int(height))
         self.kind = self.path.suffix.lower()

@@ -7,6 +7,7 @@ import functools
 import json
 import math
 import os
+import sys
 import time
 from typing import Any
 
@@ -26,6 +27,12 @@ def _float32(array) -> np.ndarray:
         return np.ascontiguousarray(array, dtype=np.float32)
 
 
+def progress_pace() -> dict:
+    """How often a progress bar redraws: as tqdm does on a terminal, every 30 s into a log or a
+    pipe (a batch job's log then gets a line now and then, not thousands)."""
+    return {} if sys.stderr.isatty() else {"mininterval": 30.0, "maxinterval": 60.0}
+
+
 @contextlib.contextmanager
 def _progress_bar(enabled: bool, description: str, unit: str):
     """A tqdm bar fed by (done, total) calls, from Python or from the core; yields None when
@@ -35,8 +42,7 @@ def _progress_bar(enabled: bool, description: str, unit: str):
         return
     from tqdm.auto import tqdm
 
-    # disable=None: a bar only on a terminal (or a notebook), never in logs or pipes.
-    bar = tqdm(total=0, desc=description, unit=unit, leave=False, disable=None)
+    bar = tqdm(total=0, desc=description, unit=unit, leave=False, **progress_pace())
 
     def update(done: int, total: int) -> None:
         if bar.total != total:

@@ -98,6 +98,23 @@ def test_a_title_and_times_make_room_for_themselves(tree):
         assert not changed[: b.y1 + 2, b.x1:b.x1 + 40].any()
 
 
+def test_the_label_shows_the_dates_a_store_keeps(tmp_path):
+    """A series with CF dates: the label names each step's date (to the day at midnight, to the
+    minute otherwise), from the store's `time_values`, not seconds since the first."""
+    xr = pytest.importorskip("xarray")
+    import pandas as pd
+
+    days = pd.date_range("2000-01-01", periods=3, freq="D")
+    data = np.random.default_rng(0).random((3, 6, 7, 8)).astype(np.float32)
+    path = tmp_path / "days.nc"
+    xr.Dataset({"v": (("time", "z", "y", "x"), data)}, coords={"time": days}).to_netcdf(path)
+    tree = tspvol.build(tspvol.readers.open_reader(f"{path}:v"), tmp_path / "days.tsp", brick=8, progress=False)
+    labels = Annotation.for_renderer(tspvol.Renderer(tree, 64, 48))
+    assert [labels._label_text(t) for t in range(3)] == ["step 0, 2000-01-01", "step 1, 2000-01-02", "step 2, 2000-01-03"]
+    hours = Annotation(64, 48, dates=["2000-01-01T00:00:00", "2000-01-01T06:30:00"])
+    assert hours._label_text(1) == "step 1, 2000-01-01 06:30"
+
+
 def test_the_colour_bar_shows_the_transfer_function(tree):
     tf = tspvol.TransferFunction("plasma", [(1.0, 0.0), (3.0, 0.1)], range=(1.0, 3.0))
     r = tspvol.Renderer(tree, tspvol.RenderSettings(300, 200, transfer_function=tf))

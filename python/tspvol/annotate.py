@@ -103,7 +103,7 @@ def _title(name: str | None, units: str | None) -> str | None:
 class Annotation:
     """The labels of frames of ``width`` x ``height``: ``colorbar`` (over ``value_range``
     through ``transfer_function``, titled with ``name`` and ``units`` when given), ``label``
-    (the step, and ``times[t]`` when given) and ``axes`` (the triad, projected with the
+    (the step, and its date from ``dates`` or ``times[t]`` when given) and ``axes`` (the triad, projected with the
     camera given to :meth:`draw`). The label's box is made wide enough for every step of a
     series of ``steps`` steps (default: that of ``times``, else 10000) so that it stays put
     from frame to frame. :attr:`boxes` holds where each element that fits goes."""
@@ -111,12 +111,17 @@ class Annotation:
     def __init__(self, width: int, height: int, *, transfer_function=None, value_range=None,
                  colorbar: bool = True, label: bool = True, axes: bool = True,
                  times: Sequence[float] | None = None, steps: int | None = None, name: str | None = None,
-                 units: str | None = None, time_units: str | None = None):
+                 units: str | None = None, time_units: str | None = None, dates: Sequence[str] | None = None):
         self.width, self.height = int(width), int(height)
         self.times = times
         # "days", or the unit word of "seconds since 2020-01-01" (the label gives offsets).
         self.time_units = time_units.split(" since ")[0] if time_units else None
-        self.steps = len(times) if times is not None else steps
+        # ISO 8601 dates of the steps (a store's ``time_values``): the label shows them in place
+        # of offsets, to the minute, or to the day when every one is at midnight.
+        self.dates = None if dates is None else _short_dates(dates)
+        if self.dates is not None and self.times is None:
+            self.times = list(range(len(self.dates)))
+        self.steps = len(self.times) if self.times is not None else steps
         self.show_label = label
         self.size = max(9, round(min(self.width, self.height * 1.6) / 28))
         self.face = font(self.size)
@@ -143,16 +148,22 @@ class Annotation:
         tree = renderer.tree
         meta = tree.metadata
         width, height = renderer.size
+        dates = meta.get("time_values") if times is None else None
+        if dates is not None and len(dates) != tree.steps:
+            dates = None
         return cls(width, height, transfer_function=renderer.transfer_function, value_range=tree.value_range,
                    colorbar=colorbar, label=label, axes=axes, times=times if times is not None else tree.times,
                    steps=tree.steps,
                    name=name if name is not None else (meta.get("long_name") or meta.get("name")),
-                   units=units if units is not None else meta.get("units"), time_units=meta.get("time_units"))
+                   units=units if units is not None else meta.get("units"), time_units=meta.get("time_units"),
+                   dates=dates)
 
     # -- layout -----------------------------------------------------------------------------
     def _label_text(self, t: int) -> str:
         text = f"step {t}"
-        if self.times is not None:
+        if self.dates is not None:
+            text += f", {self.dates[t]}"
+        elif self.times is not None:
             text += f", t = {float(self.times[t]):.4g}" + (f" {self.time_units}" if self.time_units else "")
         return text
 
@@ -349,3 +360,16 @@ def text_strip(texts: Sequence[tuple[float, str]], width: int, height: int) -> n
     for x, text in texts:
         draw.text((x * width, height / 2), text, font=face, anchor="mm", fill=WHITE)
     return np.asarray(image)
+
+
+def _short_dates(dates: Sequence[str]) -> list[str]:
+    """ISO 8601 dates to the minute ("2000-01-21 06:00"), or to the day when every one is at
+    midnight ("2000-01-21")."""
+    def parts(d: str) -> tuple[str, str]:
+        day, _, clock = str(d).partition("T")
+        return day, clock[:5]
+
+    split = [parts(d) for d in dates]
+    if all(clock in ("", "00:00") for _, clock in split):
+        return [day for day, _ in split]
+    return [f"{day} {clock or '00:00'}" for day, clock in split]

@@ -113,6 +113,8 @@ def test_the_label_shows_the_dates_a_store_keeps(tmp_path):
     assert [labels._label_text(t) for t in range(3)] == ["step 0, 2000-01-01", "step 1, 2000-01-02", "step 2, 2000-01-03"]
     hours = Annotation(64, 48, dates=["2000-01-01T00:00:00", "2000-01-01T06:30:00"])
     assert hours._label_text(1) == "step 1, 2000-01-01 06:30"
+    seconds = Annotation(64, 48, dates=["2000-01-01T00:00:00.000000000", "2000-01-01T00:00:10.000000000"])
+    assert [seconds._label_text(t) for t in range(2)] == ["step 0, 2000-01-01 00:00:00", "step 1, 2000-01-01 00:00:10"]
 
 
 def test_the_colour_bar_shows_the_transfer_function(tree):

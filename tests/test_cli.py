@@ -139,13 +139,15 @@ def test_progress_asked_for_shows_in_a_log(tmp_path):
     script = Path(sys.executable).with_name("tspvol")
 
     def build(*flags: str) -> str:
-        proc = subprocess.run([str(script), "build", TINY, "-o", str(tmp_path / f"s{len(flags)}.tsp"), *flags],
-                              capture_output=True, text=True, timeout=120)
+        proc = subprocess.run([str(script), "build", "shock_wave:64x16x16x40", "-o", str(tmp_path / f"s{len(flags)}.tsp"),
+                               *flags], capture_output=True, text=True, timeout=120)
         assert proc.returncode == 0, proc.stderr
         return proc.stderr
 
     shown = build("--progress")
     assert "writing store" in shown and "computing statistics" in shown
+    # A few redraws for 40 steps (at the start, the total, the end), not one a step.
+    assert shown.count("writing store") < 10
     assert "writing store" not in build()
 
 

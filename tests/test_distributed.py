@@ -354,8 +354,12 @@ def test_the_viewer_renders_through_the_cluster(client, store):
             info = c.get("/api/info").json()
             exact = c.get("/api/frame?sid=cluster&w=48&h=40&t=5&psnr=40&az=50&fmt=png&ahead=0")
             plain = c.get("/api/frame?sid=cluster&w=48&h=40&t=5&az=50&fmt=png&ahead=0")
+            colour = c.get("/api/frame?sid=cluster&w=48&h=40&t=5&az=50&tt=0.01&err=colour&fmt=png&ahead=0")
+            data = c.get("/api/frame?sid=cluster&w=48&h=40&t=5&az=50&tt=0.01&fmt=png&ahead=0")
     assert r.status_code == 200, r.text
-    assert store.summary_nbytes > 0 and info["targets"] is False
+    assert store.summary_nbytes > 0 and info["targets"] is False and info["targets_missing"] == "not on a cluster"
+    assert colour.status_code == 200, colour.text  # the build's statistics decide, as the page shows
+    assert np.array_equal(iio.imread(colour.content), iio.imread(data.content))
     assert exact.status_code == 200, exact.text
     assert np.array_equal(iio.imread(exact.content), iio.imread(plain.content))
     params = dict(p.split("=", 1) for p in query.split("&"))

@@ -367,13 +367,13 @@ def test_orthographic_camera_behind_the_volume(tree, tf, renderer, baseline):
 
 def test_a_camera_too_far_for_float32_sample_positions(tree, tf, renderer, baseline):
     """Sample positions are float32 in voxel space: a field of view so narrow that the eye is
-    about 1e8 voxel lengths away (or an orthographic camera as far) would put every sample off
+    about 1e8 voxels away (or an orthographic camera as far) would put every sample off
     its place, so the camera is refused, naming the distance; a narrow 0.5 degrees is not."""
     c = grid_center(tree)
     for cam in (tspvol.Camera.orbit(tree, 30, 20, fov=1e-5), tspvol.Camera(tuple(c + (0, 0, 1e8)), tuple(c))):
         with pytest.raises(E.CameraError) as ei:
             tspvol.Renderer(tree, 16, 12, camera=cam, transfer_function=tf)
-        check(ei, E.CameraError, ValueError, "voxel lengths", "closer")
+        check(ei, E.CameraError, ValueError, "voxels from", "closer")
         with pytest.raises(E.CameraError):
             renderer.camera = cam
     narrow = tspvol.Renderer(tree, 16, 12, camera=tspvol.Camera.orbit(tree, 30, 20, fov=0.5), transfer_function=tf)

@@ -363,13 +363,10 @@ def text_strip(texts: Sequence[tuple[float, str]], width: int, height: int) -> n
 
 
 def _short_dates(dates: Sequence[str]) -> list[str]:
-    """ISO 8601 dates to the minute ("2000-01-21 06:00"), or to the day when every one is at
-    midnight ("2000-01-21")."""
-    def parts(d: str) -> tuple[str, str]:
-        day, _, clock = str(d).partition("T")
-        return day, clock[:5]
-
-    split = [parts(d) for d in dates]
-    if all(clock in ("", "00:00") for _, clock in split):
+    """ISO 8601 dates to the day when every one is at midnight ("2000-01-21"), else to the
+    minute ("2000-01-21 06:00"), or to the second when any has seconds ("06:00:10")."""
+    split = [(day, clock[:8] or "00:00:00") for day, _, clock in (str(d).partition("T") for d in dates)]
+    if all(clock == "00:00:00" for _, clock in split):
         return [day for day, _ in split]
-    return [f"{day} {clock or '00:00'}" for day, clock in split]
+    seconds = any(not clock.endswith(":00") and len(clock) == 8 for _, clock in split)
+    return [f"{day} {clock if seconds else clock[:5]}" for day, clock in split]

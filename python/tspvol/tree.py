@@ -47,8 +47,8 @@ def _progress_bar(enabled: bool, description: str, unit: str):
     def update(done: int, total: int) -> None:
         if bar.total != total:
             bar.total = total
-        bar.n = done
-        bar.refresh()
+            bar.refresh()
+        bar.update(done - bar.n)  # redrawn at the bar's pace (progress_pace)
 
     try:
         yield update
@@ -489,6 +489,8 @@ def _time_attributes(values: np.ndarray, source: str) -> dict:
     which xarray decodes CF times to where datetime64 cannot hold them (the noleap and 360_day
     calendars of climate models, years beyond 1678 to 2262); their differences are taken in
     their own calendar, which ``calendar`` names."""
+    if values.size == 0:
+        raise InputTypeError(f"{source}: the time coordinate has no values")
     if np.issubdtype(values.dtype, np.datetime64):
         dates = [str(v) for v in values]
         seconds = (values - values[0]) / np.timedelta64(1, "s")

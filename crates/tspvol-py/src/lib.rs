@@ -97,6 +97,12 @@ fn hand_over<'s, T: Send + 's>(
     });
     loop {
         match finished.recv_timeout(SIGNAL_POLL) {
+            Ok(Ok(done)) if keep_done => {
+                // A signal since the last poll came too late to stop the work: it is dropped
+                // here rather than raised on return.
+                let _ = Python::attach(|py| py.check_signals());
+                return Ok(Ok(done));
+            }
             Ok(result) => return Ok(result),
             Err(RecvTimeoutError::Timeout) => {
                 if let Err(signal) = Python::attach(|py| py.check_signals()) {

@@ -141,7 +141,6 @@ class Viewer:
             if len(times) != tree.steps:
                 raise ParameterError(f"times: {len(times)} values for a series of {tree.steps} steps")
         self.tree = tree
-        self.client = client
         self.title = title or "tspvol"
         self.times = times
         # The step is in voxel lengths: the longest ray has diagonal / voxel length of them.
@@ -204,7 +203,8 @@ class Viewer:
                        "max_samples": self.limits.max_samples},
             # Quality targets and colour errors need the value summaries of a store of format
             # version 2, and a local renderer (a cluster's workers traverse with the statistics).
-            "targets": tree.summary_nbytes > 0 and self.client is None,
+            "targets": self.sessions.targets_missing() is None,
+            "targets_missing": self.sessions.targets_missing(),
             "memory_budget": self.sessions.budget,
             "max_sessions": self.sessions.max_sessions,
         })

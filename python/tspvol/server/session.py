@@ -234,10 +234,9 @@ class Session:
                 self._recent.popitem(last=False)
 
     def targets(self, view: View) -> bool:
-        """Whether quality targets work for ``view``: the tree has value summaries (a store of
-        format version 2), the mode is composite and the frames are rendered here (a cluster's
-        workers traverse with the build's statistics)."""
-        return self.tree.summary_nbytes > 0 and view.mode == "composite" and self.client is None
+        """Whether quality targets and colour errors work for ``view``: ``targets_missing``
+        finds nothing against them and the mode is composite."""
+        return targets_missing(self.tree, self.client) is None and view.mode == "composite"
 
     def _render(self, slot: _Slot, request: FrameRequest, ahead: bool) -> ServedFrame:
         """Renders with ``slot``'s renderer (the caller holds its lock)."""
@@ -370,6 +369,17 @@ class Session:
                 "inflight": self.inflight, "idle_s": 0.0 if self.inflight else round(now - self.last_active, 3)}
 
 
+def targets_missing(tree: Tree, client) -> str | None:
+    """What quality targets and colour errors lack here, in the page's words, or None: the
+    value summaries of a store of format version 2, and a renderer in this process (a
+    cluster's workers traverse with the build's statistics)."""
+    if tree.summary_nbytes == 0:
+        return "needs a rebuilt store"
+    if client is not None:
+        return "not on a cluster"
+    return None
+
+
 class SessionPool:
     """The sessions by id; at most ``max_sessions`` of them, and the pages waiting for one.
 
@@ -392,6 +402,9 @@ class SessionPool:
         self.evicted = 0
         #: The shortest idle time of an evicted session (seconds): never below idle_timeout.
         self.evicted_idle_min: float | None = None
+
+    def targets_missing(self) -> str | None:
+        return targets_missing(self.tree, self.client)
 
     def admit(self, sid: str) -> Session | None:
         now = time.monotonic()

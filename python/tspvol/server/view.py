@@ -132,12 +132,14 @@ class View:
     def quality(self, preview: bool, targets: bool) -> dict[str, Any]:
         """The keywords of ``Renderer.render`` for this view: the quality target (while the
         user drags, the time budget instead), or the tolerances. Without ``targets`` (a tree
-        without value summaries, or MIP) a target gives the exact frame."""
+        without value summaries, MIP, a cluster) a target gives the exact frame and the
+        tolerances compare with the build's statistics."""
         if self.psnr is not None:
             if not targets or math.isinf(self.psnr):
                 return {}
             return {"target_ms": self.drag_ms} if preview else {"target_psnr": self.psnr}
-        return {"spatial_tol": self.spatial_tol, "temporal_tol": self.temporal_tol, "error": self.error}
+        return {"spatial_tol": self.spatial_tol, "temporal_tol": self.temporal_tol,
+                "error": self.error if targets else "data"}
 
     # The parts of the view that the renderer's settings hold, by the name the page shows.
     def camera_key(self) -> tuple:

@@ -452,11 +452,12 @@
   function syncQuality() {
     const exact = view.psnr === "inf";
     $("psnr").disabled = !info.targets;
+    $("err").disabled = !info.targets;
     $("psnr").value = exact || view.psnr === "" ? 61 : Number(view.psnr);
-    $("psnr-num").textContent = !info.targets ? "needs a rebuilt store" : view.psnr === "" ? "tolerances"
+    $("psnr-num").textContent = !info.targets ? info.targets_missing : view.psnr === "" ? "tolerances"
       : exact ? "exact" : `${view.psnr} dB`;
     $("drag-ms").value = view.ms;
-    $("err").value = view.err || "data";
+    $("err").value = info.targets ? view.err || "data" : "data";
   }
 
   function syncCamera() {
@@ -467,7 +468,7 @@
     drawGuides();
   }
 
-  // The colour range and opacity chosen from the data's histogram, for the current scale.
+  // The colour range and opacity chosen from the data's values, for the current scale.
   function auto() {
     const chosen = info.auto[view.scale] || info.auto.linear;
     if (!info.auto[view.scale]) { view.scale = "linear"; $("scale").value = "linear"; }

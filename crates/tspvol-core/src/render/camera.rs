@@ -104,7 +104,7 @@ fn normalize(a: [f64; 3]) -> Option<[f64; 3]> {
 
 pub const MAX_IMAGE_SIDE: usize = 16384;
 
-/// The farthest a ray may start from the grid's origin, in voxel lengths per axis (2^20).
+/// The farthest a ray may start from the grid's origin, in voxels along each axis (2^20).
 pub const MAX_RAY_ORIGIN: f64 = (1u64 << 20) as f64;
 
 pub fn check_image_size(width: usize, height: usize) -> Result<()> {
@@ -202,7 +202,7 @@ impl View {
             parallel: (std::array::from_fn(|a| (forward[a] / grid.spacing[a]) as f32), forward.map(|v| v as f32)),
         };
         // Sample positions are float32 in voxel space, summed from the ray's origin: an origin
-        // 2^20 voxel lengths away puts them up to about 1/8 voxel off, and further out the
+        // 2^20 voxels away puts them up to about 1/8 voxel off, and further out the
         // frame loses its detail, then everything (a tiny field of view does that).
         let origins: Vec<[f64; 3]> = if perspective {
             vec![std::array::from_fn(|a| (camera.position[a] - grid.origin[a]) / grid.spacing[a])]
@@ -219,7 +219,7 @@ impl View {
         let far = origins.iter().flatten().fold(0.0f64, |m, &c| m.max(c.abs()));
         if far > MAX_RAY_ORIGIN {
             return Err(Error::Camera(format!(
-                "rays would start {far:.3e} voxel lengths from the grid's origin, beyond {MAX_RAY_ORIGIN:.0}: \
+                "rays would start {far:.3e} voxels from the grid's origin along an axis, beyond {MAX_RAY_ORIGIN:.0}: \
                  their samples (float32 in voxel space) would miss their places; bring the camera closer \
                  (a larger zoom or field of view)"
             )));
@@ -405,9 +405,8 @@ mod tests {
     #[test]
     fn a_camera_too_far_for_float32_positions_is_refused() {
         let g = grid();
-        let refused =
-            |c: &Camera| matches!(View::new(c, &g, 8, 8), Err(Error::Camera(m)) if m.contains("voxel lengths"));
-        // A field of view of 1e-4 degrees puts the eye about 1e7 voxel lengths away; 0.5 degrees
+        let refused = |c: &Camera| matches!(View::new(c, &g, 8, 8), Err(Error::Camera(m)) if m.contains("voxels from"));
+        // A field of view of 1e-4 degrees puts the eye about 1e7 voxels away; 0.5 degrees
         // is near enough.
         assert!(refused(&Camera::orbit(&g, 30.0, 20.0, 1.0, Some(1e-4)).unwrap()));
         assert!(View::new(&Camera::orbit(&g, 30.0, 20.0, 1.0, Some(0.5)).unwrap(), &g, 8, 8).is_ok());

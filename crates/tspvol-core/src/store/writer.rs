@@ -74,6 +74,7 @@ impl StoreWriter {
     pub fn finish(self, mut attributes: Value, progress: Progress) -> Result<(Tree, StoreSource, Value)> {
         let StoreWriter { staging, fs, builder, bricks, writers, started } = self;
         drop(writers);
+        let cancel = builder.cancel().clone();
         let tree = builder.finish(&bricks, progress)?;
         let partial = staging.partial();
         let hashes = write_tables(&partial, &fs, &tree, bricks.recorded_hashes())?;
@@ -81,6 +82,8 @@ impl StoreWriter {
             map.insert("build_seconds".into(), Value::from(started.elapsed().as_secs_f64()));
         }
         write_metadata(&partial, &fs, &tree, attributes, hashes)?;
+        // The last moment a cancel stops the build: after the rename the new store is in place.
+        cancel.check()?;
         let target = staging.commit()?;
         open_at(&target)
     }

@@ -89,6 +89,10 @@ impl Builder {
         self.cancel = cancel;
     }
 
+    pub fn cancel(&self) -> &Cancel {
+        &self.cancel
+    }
+
     pub fn grid(&self) -> &Grid {
         &self.grid
     }

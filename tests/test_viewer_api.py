@@ -317,8 +317,8 @@ def test_a_request_whose_client_went_away_renders_nothing(tree):
 
             done = threading.Event()
             threading.Thread(target=lambda: (c.get(f"/api/frame?{slow}"), done.set()), daemon=True).start()
-            while httpx.get(url + "api/status").json()["sessions"] == 0:
-                time.sleep(0.01)  # the slow frame is rendering
+            while httpx.get(url + "api/status").json()["running_jobs"] == 0:
+                time.sleep(0.01)  # until the slow frame is rendering (queued, it could go second)
             with pytest.raises(httpx.ReadTimeout):
                 httpx.get(url + f"api/frame?sid=gone&{SIZE}&ahead=4", timeout=0.3)
             assert done.wait(60)

@@ -215,7 +215,8 @@ class Viewer:
         return {"sessions": len(self.sessions), "max_sessions": self.sessions.max_sessions,
                 "waiting": self.sessions.waiting, "evicted": self.sessions.evicted,
                 "evicted_idle_min_s": self.sessions.evicted_idle_min, "idle_timeout_s": self.sessions.idle_timeout,
-                "queued_jobs": self.scheduler.pending(), "jobs_cancelled": self.scheduler.cancelled,
+                "queued_jobs": self.scheduler.pending(), "running_jobs": self.scheduler.running(),
+                "jobs_cancelled": self.scheduler.cancelled,
                 **counts, "session_list": self.sessions.describe()}
 
     def ahead_for(self, request: FrameRequest, samples: int) -> int:

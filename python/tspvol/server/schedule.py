@@ -73,6 +73,11 @@ class Scheduler:
             kinds = _CLASSES if kind is None else (kind,)
             return sum(len(q) for k in kinds for o, q in self._queues[k].items() if owner is None or o == owner)
 
+    def running(self) -> int:
+        """Jobs running now."""
+        with self._cond:
+            return len(self._running)
+
     def drop(self, owner: Hashable) -> None:
         """Cancels every queued job of ``owner`` (a session that ended)."""
         with self._cond:
